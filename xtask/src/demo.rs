@@ -3,7 +3,9 @@
 //! in target/report/.
 
 mod html;
-mod plots;
+pub(crate) mod plots;
+
+pub(crate) use html::STYLE;
 
 use crate::report::{self, Row, Sweep};
 use crate::runner::{Case, DamperMode, Runner, Series};

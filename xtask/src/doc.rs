@@ -58,6 +58,15 @@ pub struct EnumType {
     pub items: Vec<EnumItem>,
 }
 
+/// One `<Unit>` of `<UnitDefinitions>`: its name and the `<BaseUnit>` attributes, if any.
+#[derive(Debug, Clone)]
+pub struct UnitDef {
+    /// Unit name, as referenced by a variable's `unit`.
+    pub name: String,
+    /// `<BaseUnit>` attributes (kg, m, s, A, K, mol, cd, rad, factor, offset) in document order.
+    pub base: Vec<(String, String)>,
+}
+
 /// What the packager and the documentation need from modelDescription.xml.
 #[derive(Debug, Default)]
 pub struct ModelInfo {
@@ -73,9 +82,16 @@ pub struct ModelInfo {
     pub enums: Vec<EnumType>,
     /// Every variable, in document order.
     pub variables: Vec<Variable>,
+    /// `<UnitDefinitions>`, in document order.
+    pub units: Vec<UnitDef>,
 }
 
 impl ModelInfo {
+    /// The variable called `name`, if the FMU has one.
+    pub fn variable(&self, name: &str) -> Option<&Variable> {
+        self.variables.iter().find(|v| v.name == name)
+    }
+
     /// Root attribute or "" when absent.
     pub fn attr(&self, key: &str) -> &str {
         self.root.get(key).map(String::as_str).unwrap_or("")
@@ -128,6 +144,15 @@ pub fn parse(xml: &str) -> Result<ModelInfo> {
                     "ModelExchange" => info.model_exchange = get("modelIdentifier"),
                     "CoSimulation" => info.co_simulation = get("modelIdentifier"),
                     "DefaultExperiment" => info.default_experiment = list,
+                    "Unit" => info.units.push(UnitDef {
+                        name: get("name").unwrap_or_default(),
+                        base: Vec::new(),
+                    }),
+                    "BaseUnit" => {
+                        if let Some(u) = info.units.last_mut() {
+                            u.base = list.clone();
+                        }
+                    }
                     "SimpleType" => {
                         in_enum_type = Some(EnumType {
                             name: get("name").unwrap_or_default(),

@@ -278,7 +278,7 @@ fn files_under(dir: &Path) -> Result<Vec<(PathBuf, String)>> {
 }
 
 /// Writes the archive; entries are (name inside the zip, bytes, unix mode).
-fn write_zip(path: &Path, entries: &[(String, Vec<u8>, u32)]) -> Result<()> {
+pub(crate) fn write_zip(path: &Path, entries: &[(String, Vec<u8>, u32)]) -> Result<()> {
     // Written beside the target and renamed, so a host never sees a half-written .fmu.
     let tmp = path.with_extension("fmu.part");
     let file =

@@ -3,6 +3,7 @@
 
 mod bench;
 mod cmd;
+mod coupled;
 mod demo;
 mod doc;
 mod fmu;
@@ -25,6 +26,10 @@ usage: cargo xtask <task>
 
 tasks:
   fmu    build the cdylib in release mode and package target/fmu/HalfCarSuspension.fmu
+  coupled [--driveline PATH]  build HalfCarSuspension.fmu and Driveline.fmu (or take PATH),
+         write target/coupled/ (OspSystemStructure.xml, HalfCarWithDriveline.ssp, both FMUs),
+         run the braking and launch manoeuvres through libcosim and FMPy, measure the coupling
+         error, and write the report target/coupled/index.html
   demo   build the .fmu, run passive/semi_active/self_tuning at 40 km/h and a 10-100 km/h
          sweep (1 km/h steps, 2 threads) through it; writes the report target/report/index.html
          (figures as PNG and SVG, metrics.csv, series/)
@@ -48,6 +53,7 @@ fn main() -> ExitCode {
     let outcome = match args.first().map(String::as_str) {
         Some("fmu") => fmu::build_fmu(&root).map(|_| ()),
         Some("demo") => demo::run(&root),
+        Some("coupled") => coupled::run(&root, &args[1..]),
         Some("test") => test::run(&root),
         Some("sanitize") => sanitize::run(&root),
         Some("fuzz") => match args.get(1).map(|a| a.parse::<u64>()) {

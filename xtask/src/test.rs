@@ -35,7 +35,7 @@ fn print_summary(stages: &[Stage], names: &[&str]) {
 }
 
 /// Creates target/venv when missing and installs the pinned packages when they changed.
-fn ensure_venv(root: &Path, venv: &Path) -> Result<PathBuf> {
+pub(crate) fn ensure_venv(root: &Path, venv: &Path) -> Result<PathBuf> {
     let python = venv.join("bin").join("python");
     if !python.exists() {
         println!("creating {}", venv.display());
@@ -188,16 +188,21 @@ const STAGES: &[(&str, StageFn)] = &[
             .env("HALFCAR_FMU", ctx.fmu()?);
         cmd::run_in(&mut c, root)
     }),
-    ("demo report", |root, _| {
-        // tests/python/test_demo.py checks target/report/; it builds without a browser.
-        crate::demo::run(root)
-    }),
     ("python venv", |root, ctx| {
         // The venv lives in the same target dir as the .fmu: <target>/fmu/X.fmu.
         let fmu = ctx.fmu()?.to_path_buf();
         let target = fmu.parent().and_then(Path::parent).unwrap_or(root);
         ctx.python = Some(ensure_venv(root, &target.join("venv"))?);
         Ok(())
+    }),
+    ("coupled (libcosim + FMPy)", |root, _| {
+        // Before the demo, so the main report links the coupled one; tests/python/
+        // test_coupled.py checks target/coupled/.
+        crate::coupled::run(root, &[])
+    }),
+    ("demo report", |root, _| {
+        // tests/python/test_demo.py checks target/report/; it builds without a browser.
+        crate::demo::run(root)
     }),
     ("pytest tests/python", |root, ctx| {
         pytest(root, ctx.python()?, ctx.fmu()?)

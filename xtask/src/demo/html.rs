@@ -32,7 +32,8 @@ fn esc(s: &str) -> String {
         .replace('"', "&quot;")
 }
 
-const STYLE: &str = "
+/// The report's CSS, shared with the coupled report so both pages look alike.
+pub(crate) const STYLE: &str = "
 body { font-family: sans-serif; max-width: 1100px; margin: 1em auto; padding: 0 1em;
        line-height: 1.45; color: #222; }
 h1 { font-size: 1.6em; } h2 { margin-top: 1.6em; border-bottom: 1px solid #ccc; }
@@ -64,6 +65,7 @@ pub fn write(path: &Path, r: &Report) -> Result<()> {
     figures(&mut h, r);
     tables(&mut h, r.sweep);
     files(&mut h, r);
+    coupled_link(&mut h, path);
     h.push_str("</body>\n</html>\n");
     fs::write(path, h).map_err(|e| format!("cannot write {}: {e}", path.display()).into())
 }
@@ -249,6 +251,28 @@ fn figures(h: &mut String, r: &Report) {
             esc(&f.stem),
             esc(&f.title),
             esc(&caption(&f.stem, r.sweep))
+        );
+    }
+}
+
+/// Links the coupled report (`cargo xtask coupled`) when it exists beside this one: a link to
+/// a file that is not there would be a broken page.
+fn coupled_link(h: &mut String, index: &Path) {
+    let coupled = index
+        .parent()
+        .and_then(Path::parent)
+        .map(|target| target.join("coupled").join("index.html"));
+    h.push_str("<h2 id=\"coupled\">Coupled with a driveline</h2>\n");
+    if coupled.is_some_and(|p| p.is_file()) {
+        h.push_str(
+            "<p>The car in libcosim and FMPy with a driveline FMU (braking into the bump, a \
+             launch over it, the coupling error against communication step): \
+             <a href=\"../coupled/index.html\">the coupled report</a>.</p>\n",
+        );
+    } else {
+        h.push_str(
+            "<p>Not run yet: <code>cargo xtask coupled</code> writes the coupled report \
+             (target/coupled/index.html) and this page links it from then on.</p>\n",
         );
     }
 }
