@@ -18,7 +18,58 @@ struct Var {
     kind: String,
     start: Option<String>,
     unit: Option<String>,
+    /// 1-based index of the state this variable is the derivative of (resolved from a name).
     derivative: Option<usize>,
+    /// The `derivative` attribute as written: a variable name (or a 1-based index).
+    derivative_of: Option<String>,
+    /// ModelStructure dependencies as variable names (`dependencies` attribute of the .in).
+    dependencies: Option<Vec<String>>,
+    /// One `dependenciesKind` per dependency (a single kind in the .in applies to all).
+    dependencies_kind: Vec<String>,
+}
+
+/// Removes every ` name="…"` attribute (with the white space before it) from `xml`: the .in
+/// carries the ModelStructure dependencies on each variable, the final file in ModelStructure.
+fn strip_attribute(xml: &str, name: &str) -> String {
+    let key = format!("{name}=\"");
+    let mut out = String::with_capacity(xml.len());
+    let mut rest = xml;
+    while let Some(at) = rest.find(&key) {
+        let before = &rest[..at];
+        // Only a whole attribute name: preceded by white space.
+        if !before.ends_with(char::is_whitespace) {
+            out.push_str(&rest[..at + key.len()]);
+            rest = &rest[at + key.len()..];
+            continue;
+        }
+        out.push_str(before.trim_end());
+        let value_end = rest[at + key.len()..]
+            .find('"')
+            .expect("unterminated attribute");
+        rest = &rest[at + key.len() + value_end + 1..];
+    }
+    out.push_str(rest);
+    out
+}
+
+/// Replaces each `derivative="name"` by the 1-based index of that variable, as FMI requires.
+fn resolve_derivative_names(xml: &str, index_of: &HashMap<String, usize>) -> String {
+    let key = "derivative=\"";
+    let mut out = String::with_capacity(xml.len());
+    let mut rest = xml;
+    while let Some(at) = rest.find(key) {
+        out.push_str(&rest[..at + key.len()]);
+        rest = &rest[at + key.len()..];
+        let end = rest.find('"').expect("unterminated derivative attribute");
+        let value = &rest[..end];
+        match index_of.get(value) {
+            Some(i) => write!(out, "{}", i + 1).unwrap(),
+            None => out.push_str(value),
+        }
+        rest = &rest[end..];
+    }
+    out.push_str(rest);
+    out
 }
 
 fn attrs(e: &BytesStart) -> HashMap<String, String> {
@@ -48,6 +99,71 @@ fn const_name(name: &str) -> String {
         }
     }
     out.trim_end_matches('_').to_string()
+}
+
+/// The FMI kinds of dependency of an output or derivative on an input or state.
+const DEPENDENCY_KINDS: [&str; 5] = ["dependent", "constant", "fixed", "tunable", "discrete"];
+
+/// The dependencies of output or derivative `i` as (0-based variable index, kind), sorted by
+/// index: those the .in declares, or, for a state exposed as an output, the state itself.
+/// Every dependency must be an input, a continuous state or the independent variable.
+fn dependencies_of(
+    vars: &[Var],
+    index_of: &HashMap<String, usize>,
+    states: &BTreeSet<usize>,
+    i: usize,
+) -> Vec<(usize, String)> {
+    let v = &vars[i];
+    let Some(names) = &v.dependencies else {
+        assert!(
+            states.contains(&i),
+            "{} is an output or derivative and needs a dependencies attribute",
+            v.name
+        );
+        return vec![(i, "constant".to_string())];
+    };
+    let kinds = match v.dependencies_kind.len() {
+        // FMI's default: no particular structure.
+        0 => vec!["dependent".to_string(); names.len()],
+        1 => vec![v.dependencies_kind[0].clone(); names.len()],
+        n => {
+            assert_eq!(
+                n,
+                names.len(),
+                "{}: one dependenciesKind per dependency",
+                v.name
+            );
+            v.dependencies_kind.clone()
+        }
+    };
+    let mut deps: Vec<(usize, String)> = names
+        .iter()
+        .zip(kinds)
+        .map(|(name, kind)| {
+            let d = *index_of
+                .get(name)
+                .unwrap_or_else(|| panic!("{}: dependency {name} is no variable", v.name));
+            let w = &vars[d];
+            assert!(
+                matches!(w.causality.as_str(), "input" | "independent") || states.contains(&d),
+                "{}: dependency {name} is not an input, a state or the independent variable",
+                v.name
+            );
+            assert!(
+                DEPENDENCY_KINDS.contains(&kind.as_str()),
+                "{}: kind {kind}",
+                v.name
+            );
+            (d, kind)
+        })
+        .collect();
+    deps.sort();
+    assert!(
+        deps.windows(2).all(|w| w[0].0 != w[1].0),
+        "{}: a dependency is listed twice",
+        v.name
+    );
+    deps
 }
 
 fn main() {
@@ -88,6 +204,14 @@ fn main() {
                             start: None,
                             unit: None,
                             derivative: None,
+                            derivative_of: None,
+                            dependencies: a
+                                .get("dependencies")
+                                .map(|d| d.split_whitespace().map(String::from).collect()),
+                            dependencies_kind: a
+                                .get("dependenciesKind")
+                                .map(|d| d.split_whitespace().map(String::from).collect())
+                                .unwrap_or_default(),
                         });
                     }
                     "Real" | "Integer" | "Enumeration" | "Boolean" | "String" if in_variable => {
@@ -95,7 +219,7 @@ fn main() {
                         v.kind = tag.clone();
                         v.start = a.get("start").cloned();
                         v.unit = a.get("unit").cloned();
-                        v.derivative = a.get("derivative").map(|d| d.parse().expect("derivative"));
+                        v.derivative_of = a.get("derivative").cloned();
                     }
                     _ => {}
                 }
@@ -104,6 +228,21 @@ fn main() {
             Event::Eof => break,
             _ => {}
         }
+    }
+
+    // `derivative` names a variable (or gives its 1-based index).
+    let index_of: HashMap<String, usize> = vars
+        .iter()
+        .enumerate()
+        .map(|(i, v)| (v.name.clone(), i))
+        .collect();
+    for v in &mut vars {
+        v.derivative = v.derivative_of.as_deref().map(|d| match index_of.get(d) {
+            Some(&i) => i + 1,
+            None => d
+                .parse()
+                .unwrap_or_else(|_| panic!("{}: derivative {d} is no variable", v.name)),
+        });
     }
 
     // Checks that keep the interface self-consistent.
@@ -218,19 +357,46 @@ fn main() {
             .copied()
             .filter(|&i| not_exact(i)),
     );
-    let list = |tag: &str, items: &mut dyn Iterator<Item = usize>| {
+    let dependencies: HashMap<usize, Vec<(usize, String)>> = outputs
+        .iter()
+        .chain(&derivatives)
+        .map(|&i| (i, dependencies_of(&vars, &index_of, &states, i)))
+        .collect();
+    let list = |tag: &str, items: &mut dyn Iterator<Item = usize>, with_dependencies: bool| {
         let mut s = format!("    <{tag}>\n");
         for i in items {
-            writeln!(s, "      <Unknown index=\"{}\"/>", index(i)).unwrap();
+            write!(s, "      <Unknown index=\"{}\"", index(i)).unwrap();
+            if with_dependencies {
+                let deps = &dependencies[&i];
+                let join = |f: &dyn Fn(&(usize, String)) -> String| {
+                    deps.iter().map(f).collect::<Vec<_>>().join(" ")
+                };
+                write!(
+                    s,
+                    " dependencies=\"{}\" dependenciesKind=\"{}\"",
+                    join(&|(d, _)| index(*d).to_string()),
+                    join(&|(_, k)| k.clone())
+                )
+                .unwrap();
+            }
+            s.push_str("/>\n");
         }
         s + &format!("    </{tag}>\n")
     };
+    // InitialUnknowns keep the default (depend on every known): exact for Initialization Mode
+    // would also have to name the parameters, which no master needs to break a loop.
     let structure = format!(
         "  <ModelStructure>\n{}{}{}  </ModelStructure>",
-        list("Outputs", &mut outputs.iter().copied()),
-        list("Derivatives", &mut derivatives.iter().copied()),
-        list("InitialUnknowns", &mut initial_unknowns.iter().copied())
+        list("Outputs", &mut outputs.iter().copied(), true),
+        list("Derivatives", &mut derivatives.iter().copied(), true),
+        list(
+            "InitialUnknowns",
+            &mut initial_unknowns.iter().copied(),
+            false
+        )
     );
+    let text = strip_attribute(&strip_attribute(&text, "dependenciesKind"), "dependencies");
+    let text = resolve_derivative_names(&text, &index_of);
     let xml = text
         .replace("@GUID@", &guid)
         .replace("@VERSION@", &std::env::var("CARGO_PKG_VERSION").unwrap())

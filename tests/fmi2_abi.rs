@@ -280,7 +280,7 @@ fn bad_value_references_and_wrong_types_fail() {
         assert!(
             sink.last()
                 .message
-                .contains("not a Real variable; it is damper_mode (Enumeration)")
+                .contains("not a Real variable; it is damper_mode (Integer)")
         );
         assert_eq!(fmi2GetInteger(c, &vr("sprung_mass"), 1, &mut i), ERROR);
         assert!(

@@ -1385,7 +1385,7 @@ pub(crate) mod tests {
         );
         assert_eq!(
             last(&sink).message,
-            "fmi2SetReal: value reference 100 is not a Real variable; it is damper_mode (Enumeration)"
+            "fmi2SetReal: value reference 100 is not a Real variable; it is damper_mode (Integer)"
         );
         let mut n = [0];
         i.get_integer(Some(&[vr("damper_mode")]), Some(&mut n))

@@ -48,10 +48,10 @@ pub const STATE_SLOTS: [usize; N_STATES] = [
 
 /// Real-store slots of the state derivatives, in the same order as [`STATE_SLOTS`].
 pub const DERIVATIVE_SLOTS: [usize; N_STATES] = [
-    slot::BODY_HEAVE_VELOCITY,
-    slot::BODY_PITCH_RATE,
-    slot::WHEEL_VELOCITY_FRONT,
-    slot::WHEEL_VELOCITY_REAR,
+    slot::DER_BODY_HEAVE,
+    slot::DER_BODY_PITCH,
+    slot::DER_WHEEL_DISPLACEMENT_FRONT,
+    slot::DER_WHEEL_DISPLACEMENT_REAR,
     slot::BODY_HEAVE_ACCELERATION,
     slot::BODY_PITCH_ACCELERATION,
     slot::WHEEL_ACCELERATION_FRONT,

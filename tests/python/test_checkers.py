@@ -101,7 +101,14 @@ def test_model_description_interface(model_description):
     assert md.coSimulation.modelIdentifier == "HalfCarSuspension"
     assert md.coSimulation.canHandleVariableCommunicationStepSize
     names = {v.name: v for v in md.modelVariables}
-    assert names["damper_mode"].type == "Enumeration" and names["damper_mode"].start == "3"
+    # An Integer, not an Enumeration: libcosim ignores Enumeration variables, and every
+    # parameter must be settable in every master. The names travel in the description.
+    mode = names["damper_mode"]
+    assert mode.type == "Integer" and mode.start == "3", mode
+    assert (mode.min, mode.max) == ("1", "3"), (mode.min, mode.max)
+    for item in ("1 = passive", "2 = semi_active", "3 = self_tuning"):
+        assert item in mode.description, mode.description
+    assert not md.typeDefinitions, "no Enumeration type is left"
     assert names["vehicle_speed"].causality == "input" and names["vehicle_speed"].unit == "m/s"
     assert names["road_table"].type == "String" and names["road_table"].start == "bump_road.csv"
     for out in ("body_heave_acceleration", "body_pitch_acceleration", "wheel_displacement_front",
