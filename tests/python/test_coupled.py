@@ -10,7 +10,9 @@ What is checked, each against a figure computed here and not by the code under t
 * libcosim and the FMPy master agree to 1e-9 (relative, per signal) at the same step;
 * first-order input derivatives lower the coupling error of the FMPy master;
 * the braking run is timed as designed (0.6 g, 0.5 s before the bump, released at 20 km/h);
-* a constant pitch moment M alone moves the car's static tire loads by ∓M/(L1+L2).
+* the launch starts from standstill (vehicle_speed = 0).
+(That a constant pitch moment M alone moves the static tire loads by ∓M/(L1+L2) is
+test_pitch_moment.py's, for every damper mode.)
 Missing files are a FAILURE: run `cargo xtask coupled`.
 """
 
@@ -250,27 +252,3 @@ def test_launch_starts_from_standstill(libcosim_results):
         assert r["car.vehicle_speed"][0] == 0.0 and r["car.vehicle_speed"][1] == 0.0
         assert r["driveline.vehicle_speed"][-1] > 20.0  # m/s after 10 s of full throttle
         assert np.all(np.isfinite(r["car.body_heave_acceleration"]))
-
-
-def test_constant_pitch_moment_moves_static_tire_loads_by_m_over_wheelbase(fmu_path):
-    """The car alone at standstill, passive, a constant pitch_moment M from t = 0.
-
-    Statics: heave F1 + F2 = 0 and pitch L1·F1 − L2·F2 + M = 0 give F1 = −M/(L1+L2) and
-    F2 = +M/(L1+L2) from the suspension, passed unchanged to the road by each wheel. The passive
-    body settles slowly (the rear load is still 3e-6 off at 40 s, 1e-11 at 80 s, measured), so
-    100 s are run: far below the 1e-6 relative tolerance."""
-    import fmpy
-
-    variables = model_variables(fmu_path)
-    wheelbase = float(variables["cg_to_front_axle"].start) + float(variables["cg_to_rear_axle"].start)
-    base = dict(vehicle_speed=0.0, damper_mode=1)
-    runs = {}
-    for m in (0.0, 2500.0):
-        runs[m] = fmpy.simulate_fmu(str(fmu_path), stop_time=100.0, output_interval=0.01,
-                                    start_values=dict(base, pitch_moment=m),
-                                    output=["tire_load_front", "tire_load_rear"])
-    shift = 2500.0 / wheelbase
-    front = runs[2500.0]["tire_load_front"][-1] - runs[0.0]["tire_load_front"][-1]
-    rear = runs[2500.0]["tire_load_rear"][-1] - runs[0.0]["tire_load_rear"][-1]
-    assert abs(front + shift) <= 1e-6 * shift, (front, -shift)
-    assert abs(rear - shift) <= 1e-6 * shift, (rear, shift)
