@@ -42,6 +42,11 @@ FMIL_TIME_BUG = "Start attribute is required for this causality, variability and
 WINDOW = 2.5
 
 
+def entries(archive: pathlib.Path) -> dict[str, int]:
+    with zipfile.ZipFile(archive) as z:
+        return {i.filename: i.CRC for i in z.infolist()}
+
+
 @pytest.fixture(scope="module")
 def coupled(fmu_path) -> pathlib.Path:
     d = fmu_path.parent.parent / "coupled"
@@ -51,9 +56,11 @@ def coupled(fmu_path) -> pathlib.Path:
     missing = [n for n in needed if not (d / n).is_file()]
     if missing:
         pytest.fail(f"{d} lacks {missing}: run `cargo xtask coupled` first", pytrace=False)
-    if fmu_path.stat().st_mtime > (d / "OspSystemStructure.xml").stat().st_mtime + 1.0:
-        pytest.fail(f"{d} is older than {fmu_path}: run `cargo xtask coupled` again",
-                    pytrace=False)
+    # The same contents, not a newer mtime: `cargo xtask demo` repackages the .fmu after this
+    # (with new timestamps in the archive), so the entries' CRCs are compared.
+    if entries(d / "HalfCarSuspension.fmu") != entries(fmu_path):
+        pytest.fail(f"{d} was made from another {fmu_path.name}: run `cargo xtask coupled` "
+                    "again", pytrace=False)
     return d
 
 
@@ -252,3 +259,31 @@ def test_launch_starts_from_standstill(libcosim_results):
         assert r["car.vehicle_speed"][0] == 0.0 and r["car.vehicle_speed"][1] == 0.0
         assert r["driveline.vehicle_speed"][-1] > 20.0  # m/s after 10 s of full throttle
         assert np.all(np.isfinite(r["car.body_heave_acceleration"]))
+
+
+def test_report_links_only_files_beside_it_and_shows_every_coupling_row(coupled):
+    import html.parser
+    import urllib.parse
+
+    class Page(html.parser.HTMLParser):
+        def __init__(self):
+            super().__init__()
+            self.links, self.rows, self._table = [], [], None
+
+        def handle_starttag(self, tag, attrs):
+            a = dict(attrs)
+            self.links += [a[k] for k in ("src", "href") if k in a]
+            if tag == "table":
+                self._table = a.get("id")
+            if tag == "tr" and self._table == "coupling-error":
+                self.rows.append(1)
+
+    page = Page()
+    page.feed((coupled / "index.html").read_text())
+    for link in page.links:
+        u = urllib.parse.urlparse(link)
+        assert not u.scheme and not u.netloc and "/" not in link, f"not a file beside it: {link}"
+        assert (coupled / link).is_file(), f"index.html links {link}, which does not exist"
+    with open(coupled / "coupling_error.csv") as f:
+        expected = sum(1 for _ in f) - 1  # rows without the header
+    assert len(page.rows) - 1 == expected == 2 * 4 * 2  # 2 manoeuvres × 4 steps × 2 methods

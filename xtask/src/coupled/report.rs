@@ -336,7 +336,7 @@ pub fn write(dir: &Path, design: &BrakingDesign) -> Result<()> {
          <code>tire_load_front</code> and <code>tire_load_rear</code> back (they limit traction \
          and braking at μ·load). Every curve below is libcosim loading \
          <a href=\"OspSystemStructure.xml\">OspSystemStructure.xml</a> with a fixed 1 ms step \
-         ({}s per run); the same runs through libcosim loading \
+         ({} s per run); the same runs through libcosim loading \
          <a href=\"HalfCarWithDriveline.ssp\">HalfCarWithDriveline.ssp</a> and through the FMPy \
          master are compared at the end. Page written by <code>cargo xtask coupled</code>.</p>\n\
          <p><b>Braking run.</b> {}.</p>\n",
