@@ -140,6 +140,16 @@ def test_ssp_is_valid_ssp_1_0_with_the_fmus_units(coupled):
                      ("car", "tire_load_rear", "driveline", "tire_load_rear")}
 
 
+def test_fmpys_own_ssp_simulation_runs_the_ssp(coupled):
+    """FMPy's simulate_ssp runs the file as it is (it ignores the parameter bindings, so the
+    driveline keeps its defaults: standstill, no throttle, which is why the masters do not use
+    it; see coupled/masters.py)."""
+    from fmpy.ssp.simulation import simulate_ssp
+
+    r = simulate_ssp(str(coupled / "HalfCarWithDriveline.ssp"), stop_time=0.05, step_size=1e-3)
+    assert len(r) == 50 and np.all(np.isfinite(r["car.tire_load_front"]))
+
+
 def test_osp_initial_values_are_typed_as_the_fmus_declare_them(coupled):
     root = ET.parse(coupled / "OspSystemStructure.xml").getroot()
     ns = {"o": "http://opensimulationplatform.com/MSMI/OSPSystemStructure"}
