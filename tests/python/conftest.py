@@ -7,7 +7,6 @@ skip): run `cargo xtask fmu` first.
 
 from __future__ import annotations
 
-import os
 import pathlib
 import sys
 
@@ -22,27 +21,16 @@ import reference  # noqa: E402
 WORKSPACE = HERE.parent.parent
 
 
-def _fmu_path() -> pathlib.Path:
-    env = os.environ.get("HALFCAR_FMU")
-    return pathlib.Path(env) if env else WORKSPACE / "target" / "fmu" / "HalfCarSuspension.fmu"
-
-
 @pytest.fixture(scope="session")
 def fmu_path() -> pathlib.Path:
-    path = _fmu_path()
-    if not path.is_file():
-        pytest.fail(f"FMU not found at {path}: run `cargo xtask fmu` first "
-                    f"(or set HALFCAR_FMU to the .fmu to test)", pytrace=False)
-    return path
+    return fmu_helpers.fmu_file("HALFCAR_FMU", WORKSPACE / "target" / "fmu" / "HalfCarSuspension.fmu",
+                                "cargo xtask fmu")
 
 
 @pytest.fixture(scope="session")
 def unzipped(fmu_path, tmp_path_factory) -> pathlib.Path:
     """The FMU extracted once per session; simulate_fmu accepts the directory (no re-extract)."""
-    import fmpy
-    target = tmp_path_factory.mktemp("fmu")
-    fmpy.extract(str(fmu_path), str(target))
-    return target
+    return fmu_helpers.extract(fmu_path, tmp_path_factory, "fmu")
 
 
 @pytest.fixture(scope="session")

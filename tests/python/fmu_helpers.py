@@ -4,6 +4,29 @@ from __future__ import annotations
 
 import reference
 
+# ----------------------------------------------------------------------------- FMU files
+
+def fmu_file(env_var, default, build_command):
+    """The .fmu named by $env_var, else `default`. Missing is a test FAILURE, not a skip."""
+    import os
+    import pathlib
+    import pytest
+    env = os.environ.get(env_var)
+    path = pathlib.Path(env) if env else default
+    if not path.is_file():
+        pytest.fail(f"FMU not found at {path}: run `{build_command}` first "
+                    f"(or set {env_var} to the .fmu to test)", pytrace=False)
+    return path
+
+
+def extract(fmu_path, tmp_path_factory, name):
+    """The FMU extracted into a fresh temporary directory (fmpy accepts the directory)."""
+    import fmpy
+    target = tmp_path_factory.mktemp(name)
+    fmpy.extract(str(fmu_path), str(target))
+    return target
+
+
 # ----------------------------------------------------------------------------- FMU runs
 
 SPEEDS_KMH = (20, 40, 80)

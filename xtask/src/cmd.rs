@@ -53,13 +53,18 @@ where
 {
     let mut cmd = Command::new(program);
     cmd.args(args);
+    captured(&mut cmd)
+}
+
+/// Runs `cmd` and returns its stdout; Err (with its stderr) unless it exits 0.
+pub fn captured(cmd: &mut Command) -> Result<String> {
     let out = cmd
         .output()
-        .map_err(|e| format!("cannot run `{}`: {e}", display(&cmd)))?;
+        .map_err(|e| format!("cannot run `{}`: {e}", display(cmd)))?;
     if !out.status.success() {
         return Err(format!(
             "`{}` failed ({}): {}",
-            display(&cmd),
+            display(cmd),
             describe(out.status),
             String::from_utf8_lossy(&out.stderr).trim()
         )

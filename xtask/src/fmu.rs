@@ -171,18 +171,8 @@ pub fn built_executable(root: &Path, args: &[&str], target: &str) -> Result<Path
     cmd.args(args)
         .args(["--no-run", "--message-format=json"])
         .current_dir(root);
-    let out = cmd
-        .output()
-        .map_err(|e| format!("cannot run `{}`: {e}", cmd::display(&cmd)))?;
-    if !out.status.success() {
-        return Err(format!(
-            "`{}` failed:\n{}",
-            cmd::display(&cmd),
-            String::from_utf8_lossy(&out.stderr)
-        )
-        .into());
-    }
-    for line in String::from_utf8_lossy(&out.stdout).lines() {
+    let stdout = cmd::captured(&mut cmd)?;
+    for line in stdout.lines() {
         let Ok(msg) = serde_json::from_str::<Value>(line) else {
             continue;
         };
@@ -217,13 +207,14 @@ pub fn defined_symbols(nm: &str) -> Vec<String> {
         .collect()
 }
 
-/// The binary must load on any Linux host and export the whole FMI 2.0 API.
-fn check_binary(so: &Path) -> Result<()> {
+/// The binary must need only `allowed_libs` (prefixes of NEEDED names), so it loads on any
+/// Linux host, and export the whole FMI 2.0 API.
+pub(crate) fn check_binary(so: &Path, allowed_libs: &[&str]) -> Result<()> {
     let dynamic = cmd::output("readelf", ["-d".as_ref(), so.as_os_str()])
         .map_err(|e| format!("{e}\n(readelf comes with binutils: apt-get install binutils)"))?;
     let foreign: Vec<String> = needed_libs(&dynamic)
         .into_iter()
-        .filter(|lib| !SYSTEM_LIBS.iter().any(|s| lib.starts_with(s)))
+        .filter(|lib| !allowed_libs.iter().any(|s| lib.starts_with(s)))
         .collect();
     if !foreign.is_empty() {
         return Err(format!(
@@ -278,7 +269,7 @@ fn files_under(dir: &Path) -> Result<Vec<(PathBuf, String)>> {
 }
 
 /// Writes the archive; entries are (name inside the zip, bytes, unix mode).
-fn write_zip(path: &Path, entries: &[(String, Vec<u8>, u32)]) -> Result<()> {
+pub(crate) fn write_zip(path: &Path, entries: &[(String, Vec<u8>, u32)]) -> Result<()> {
     // Written beside the target and renamed, so a host never sees a half-written .fmu.
     let tmp = path.with_extension("fmu.part");
     let file =
@@ -306,7 +297,7 @@ pub fn build_fmu(root: &Path) -> Result<PathBuf> {
         .map_err(|e| format!("cannot read {}: {e}", md_path.display()))?;
     let info = doc::parse(&xml)?;
     let id = info.model_identifier()?.to_string();
-    check_binary(&art.cdylib)?;
+    check_binary(&art.cdylib, &SYSTEM_LIBS)?;
 
     let mut entries: Vec<(String, Vec<u8>, u32)> = vec![
         (

@@ -5,6 +5,7 @@ mod bench;
 mod cmd;
 mod demo;
 mod doc;
+mod driveline;
 mod fmu;
 mod fuzz;
 mod report;
@@ -25,6 +26,8 @@ usage: cargo xtask <task>
 
 tasks:
   fmu    build the cdylib in release mode and package target/fmu/HalfCarSuspension.fmu
+  driveline  compile the C stand-in driveline (coupled/driveline) with cc and package
+         target/coupled/Driveline.fmu
   demo   build the .fmu, run passive/semi_active/self_tuning at 40 km/h and a 10-100 km/h
          sweep (1 km/h steps, 2 threads) through it; writes the report target/report/index.html
          (figures as PNG and SVG, metrics.csv, series/)
@@ -47,6 +50,9 @@ fn main() -> ExitCode {
     let root = workspace_root();
     let outcome = match args.first().map(String::as_str) {
         Some("fmu") => fmu::build_fmu(&root).map(|_| ()),
+        Some("driveline") => {
+            driveline::build_driveline_fmu(&root, &driveline::default_out_dir(&root)).map(|_| ())
+        }
         Some("demo") => demo::run(&root),
         Some("test") => test::run(&root),
         Some("sanitize") => sanitize::run(&root),

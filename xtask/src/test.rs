@@ -71,12 +71,15 @@ fn ensure_venv(root: &Path, venv: &Path) -> Result<PathBuf> {
     Ok(python)
 }
 
-/// Runs pytest on tests/python against the packaged .fmu.
-fn pytest(root: &Path, python: &Path, fmu: &Path) -> Result<()> {
+/// Runs pytest on tests/python against the packaged .fmu (and Driveline.fmu when built).
+fn pytest(root: &Path, python: &Path, fmu: &Path, driveline: Option<&Path>) -> Result<()> {
     let mut cmd = Command::new(python);
     cmd.args(["-m", "pytest", "-v", "tests/python"])
         .env("HALFCAR_FMU", fmu)
         .env("PYTHONDONTWRITEBYTECODE", "1");
+    if let Some(driveline) = driveline {
+        cmd.env("DRIVELINE_FMU", driveline);
+    }
     let status = cmd::status_in(&mut cmd, root)?;
     match status.code() {
         Some(0) => Ok(()),
@@ -96,6 +99,7 @@ fn pytest(root: &Path, python: &Path, fmu: &Path) -> Result<()> {
 #[derive(Default)]
 struct Context {
     fmu: Option<PathBuf>,
+    driveline: Option<PathBuf>,
     python: Option<PathBuf>,
 }
 
@@ -181,6 +185,17 @@ const STAGES: &[(&str, StageFn)] = &[
         ctx.fmu = Some(fmu::build_fmu(root)?);
         Ok(())
     }),
+    ("driveline .fmu (C)", |root, ctx| {
+        // Beside the car's .fmu: <target>/fmu/X.fmu -> <target>/coupled/Driveline.fmu.
+        let fmu = ctx.fmu()?.to_path_buf();
+        let target = fmu
+            .parent()
+            .and_then(Path::parent)
+            .ok_or("unexpected .fmu location")?;
+        let out = target.join("coupled");
+        ctx.driveline = Some(crate::driveline::build_driveline_fmu(root, &out)?);
+        Ok(())
+    }),
     ("fmi 0.8 importer tests", |root, ctx| {
         // These load the packaged .fmu, so they run after packaging, not in `cargo test`.
         let mut c = cmd::cargo();
@@ -200,7 +215,7 @@ const STAGES: &[(&str, StageFn)] = &[
         Ok(())
     }),
     ("pytest tests/python", |root, ctx| {
-        pytest(root, ctx.python()?, ctx.fmu()?)
+        pytest(root, ctx.python()?, ctx.fmu()?, ctx.driveline.as_deref())
     }),
     ("valgrind memcheck", |root, _| crate::sanitize::run(root)),
     ("fuzz smoke run (cargo-fuzz)", |root, _| {
