@@ -6,6 +6,7 @@ mod cmd;
 mod coupled;
 mod demo;
 mod doc;
+mod driveline;
 mod fmu;
 mod fuzz;
 mod report;
@@ -26,6 +27,8 @@ usage: cargo xtask <task>
 
 tasks:
   fmu    build the cdylib in release mode and package target/fmu/HalfCarSuspension.fmu
+  driveline  compile the C stand-in driveline (coupled/driveline) with cc and package
+         target/coupled/Driveline.fmu
   coupled [--driveline PATH]  build HalfCarSuspension.fmu and Driveline.fmu (or take PATH),
          write target/coupled/ (OspSystemStructure.xml, HalfCarWithDriveline.ssp, both FMUs),
          run the braking and launch manoeuvres through libcosim and FMPy, measure the coupling
@@ -52,6 +55,9 @@ fn main() -> ExitCode {
     let root = workspace_root();
     let outcome = match args.first().map(String::as_str) {
         Some("fmu") => fmu::build_fmu(&root).map(|_| ()),
+        Some("driveline") => {
+            driveline::build_driveline_fmu(&root, &driveline::default_out_dir(&root)).map(|_| ())
+        }
         Some("demo") => demo::run(&root),
         Some("coupled") => coupled::run(&root, &args[1..]),
         Some("test") => test::run(&root),

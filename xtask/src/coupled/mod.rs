@@ -98,12 +98,7 @@ pub fn write_system_files(
 /// The driveline FMU: `--driveline PATH` (a user's own), else the project's stand-in.
 fn driveline_fmu(root: &Path, dir: &Path, args: &[String]) -> Result<PathBuf> {
     match args {
-        [] => Err(format!(
-            "the driveline FMU is not in this branch yet (root {}, dir {}): pass --driveline PATH",
-            root.display(),
-            dir.display()
-        )
-        .into()),
+        [] => crate::driveline::build_driveline_fmu(root, dir),
         [flag, path] if flag == "--driveline" => Ok(PathBuf::from(path)),
         _ => Err(format!("coupled takes only `--driveline PATH`, not {args:?}").into()),
     }
