@@ -12,7 +12,7 @@ mod common;
 
 use common::{
     Moved, Record, Sink, callbacks, file_uri, get, guid, instantiate_logging, resources,
-    resources_dir, set, vr,
+    resources_dir, set, uri_path, vr,
 };
 use fmi_sys::fmi2::{
     fmi2CallbackFunctions, fmi2Component, fmi2EventInfo, fmi2FMUstate, fmi2Status,
@@ -1787,16 +1787,16 @@ fn resources_with_space() -> Scratch {
 
 const RESOURCE_CASES: &[(&str, fn())] = &[
     ("file_triple_slash", || {
-        must_work(&format!("file://{}", resources_dir().display()));
+        must_work(&format!("file://{}", uri_path(&resources_dir())));
     }),
     ("file_single_slash", || {
-        must_work(&format!("file:{}", resources_dir().display()));
+        must_work(&format!("file:{}", uri_path(&resources_dir())));
     }),
     ("file_localhost", || {
-        must_work(&format!("file://localhost{}", resources_dir().display()));
+        must_work(&format!("file://localhost{}", uri_path(&resources_dir())));
     }),
     ("trailing_slash", || {
-        must_work(&format!("file://{}/", resources_dir().display()));
+        must_work(&format!("file://{}/", uri_path(&resources_dir())));
     }),
     ("percent_encoded_spaces", || {
         let scratch = resources_with_space();
@@ -1808,7 +1808,7 @@ const RESOURCE_CASES: &[(&str, fn())] = &[
     ("percent_encoded_everything", || {
         // Every byte but the slashes escaped (lower-case hex) is still the same folder.
         let mut uri = String::from("file://");
-        for b in resources_dir().to_str().unwrap().bytes() {
+        for b in uri_path(&resources_dir()).bytes() {
             if b == b'/' {
                 uri.push('/');
             } else {
@@ -1848,30 +1848,41 @@ const RESOURCE_CASES: &[(&str, fn())] = &[
             fmi2FreeInstance(c);
         }
     }),
-    ("unusable_locations_warn_and_init_fails", || {
-        for location in [
-            "http://example.com/resources",
-            "file://otherhost/tmp",
-            "relative/path",
-            "file:relative",
-            "file:///bad%zzescape",
-            "file:///nul%00byte",
-            "",
-        ] {
-            let log = with_location(Some(location)).unwrap_err();
-            assert!(log.iter().any(|r| r.status == ERROR), "{location}: {log:?}");
-            if !location.is_empty() {
-                assert!(
-                    log.iter().any(|r| r.status == WARNING),
-                    "{location}: {log:?}"
-                );
+    (
+        "unusable_locations_are_logged_errors_and_init_fails",
+        || {
+            // On Windows a host is a UNC share, a usable form; a path must have a drive instead.
+            let elsewhere = if cfg!(windows) {
+                "file:///no/drive"
+            } else {
+                "file://otherhost/tmp"
+            };
+            for location in [
+                "http://example.com/resources",
+                elsewhere,
+                "relative/path",
+                "file:relative",
+                "file:///bad%zzescape",
+                "file:///nul%00byte",
+                "",
+            ] {
+                let log = with_location(Some(location)).unwrap_err();
+                assert!(log.iter().any(|r| r.status == ERROR), "{location}: {log:?}");
+                // The location itself is named in an error of fmi2Instantiate (empty means none).
+                let named = log.iter().any(|r| {
+                    r.status == ERROR
+                        && r.message.starts_with("fmi2Instantiate")
+                        && r.message.contains(&format!("\"{location}\""))
+                });
+                assert_eq!(named, !location.is_empty(), "{location}: {log:?}");
             }
-        }
-    }),
+        },
+    ),
     ("missing_folder", || {
-        let log = with_location(Some("file:///nonexistent/resources")).unwrap_err();
+        let folder = std::env::temp_dir().join("nonexistent").join("resources");
+        let log = with_location(Some(&file_uri(&folder))).unwrap_err();
         let r = log.iter().rev().find(|r| r.status == ERROR).unwrap();
-        assert!(r.message.contains("/nonexistent/resources"), "{r:?}");
+        assert!(r.message.contains(folder.to_str().unwrap()), "{r:?}");
     }),
 ];
 

@@ -145,8 +145,12 @@ impl<M: Model> Instance<M> {
         }
         let location = resource_location.map(CStr::to_string_lossy);
         let resolved = resource::resolve(location.as_deref());
-        if let Some(warning) = &resolved.warning {
-            logger.warning(&format!("fmi2Instantiate: {warning}"));
+        // An unusable location is an error of the host, but not fatal: a road table given as
+        // an absolute path needs no resource folder, so initialisation decides.
+        match &resolved.note {
+            Some(resource::Note::Warning(w)) => logger.warning(&format!("fmi2Instantiate: {w}")),
+            Some(resource::Note::Error(e)) => logger.error(&format!("fmi2Instantiate: {e}")),
+            None => {}
         }
         let model = M::new(resolved.folder.clone());
         logger.event(&format!(
@@ -1226,7 +1230,7 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn bad_resource_location_is_a_warning_not_a_failure() {
+    fn bad_resource_location_is_a_logged_error_not_a_refusal() {
         let sink = Sink::default();
         let f = functions(&sink);
         let g = guid();
@@ -1234,7 +1238,7 @@ pub(crate) mod tests {
             .unwrap();
         assert_eq!(i.model().resources, None);
         let first = sink.lock().unwrap()[0].clone();
-        assert_eq!(first.status, super::super::status::WARNING);
+        assert_eq!(first.status, ERROR);
         assert!(first.message.contains("scheme \"http\""), "{first:?}");
     }
 

@@ -59,6 +59,8 @@ impl Sink {
 /// function, but on x86_64 System V (and AArch64) a variadic call whose arguments are all
 /// integers or pointers passes them exactly as this six-pointer-parameter function receives
 /// them, so this non-variadic definition reads the message correctly for that call shape.
+/// The same holds on Windows x64, whose variadic calls use the ordinary convention (four
+/// registers, then the stack) for integer and pointer arguments.
 unsafe extern "C" fn record(
     env: fmi2ComponentEnvironment,
     instance: *const c_char,
@@ -117,11 +119,23 @@ pub fn callbacks(sink: &Sink) -> fmi2CallbackFunctions {
     }
 }
 
-/// `file://` URI of a folder, percent-escaping everything but unreserved characters and `/`.
+/// A path as a URI path: forward slashes, and on Windows a leading `/` before the drive
+/// (`C:\\x` becomes `/C:/x`, as in `file:///C:/x`).
+pub fn uri_path(path: &Path) -> String {
+    let text = path.to_str().unwrap();
+    if cfg!(windows) {
+        format!("/{}", text.replace('\\', "/"))
+    } else {
+        text.to_string()
+    }
+}
+
+/// `file://` URI of a folder, percent-escaping everything but unreserved characters, `/` and
+/// (for a Windows drive letter) `:`.
 pub fn file_uri(path: &Path) -> String {
     let mut uri = String::from("file://");
-    for b in path.to_str().unwrap().bytes() {
-        if b.is_ascii_alphanumeric() || b"/-._~".contains(&b) {
+    for b in uri_path(path).bytes() {
+        if b.is_ascii_alphanumeric() || b"/-._~".contains(&b) || (cfg!(windows) && b == b':') {
             uri.push(b as char);
         } else {
             uri.push_str(&format!("%{b:02X}"));
@@ -130,8 +144,11 @@ pub fn file_uri(path: &Path) -> String {
     uri
 }
 
+/// The repository's resources folder, absolute on this system. Built on Linux for Windows,
+/// the manifest path has no drive; the Windows runtime (Wine: `Z:`) supplies it.
 pub fn resources_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("resources")
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("resources");
+    std::path::absolute(&dir).unwrap_or(dir)
 }
 
 /// The resource folder's `file://` URI, as fmi2Instantiate takes it.
