@@ -1,6 +1,6 @@
 //! `cargo xtask fmu`: build the cdylib and package the .fmu (DESIGN §5 zip rules).
 
-use crate::{Result, cmd, doc};
+use crate::{Result, cmd, doc, win64};
 use serde_json::Value;
 use std::collections::HashMap;
 use std::fs;
@@ -78,14 +78,18 @@ const SYSTEM_LIBS: [&str; 10] = [
 /// What `cargo build` produced for the FMU crate.
 #[derive(Debug, PartialEq)]
 pub struct Artifacts {
-    /// The cdylib (`lib<name>.so`).
+    /// The cdylib (`lib<name>.so`, or `<name>.dll` for Windows).
     pub cdylib: PathBuf,
     /// The build script's OUT_DIR, which holds the final modelDescription.xml.
     pub out_dir: PathBuf,
 }
 
-/// Finds the cdylib and the build script OUT_DIR of the FMU crate in cargo's JSON messages.
-pub fn parse_cargo_messages<'a>(lines: impl IntoIterator<Item = &'a str>) -> Result<Artifacts> {
+/// Finds the cdylib (the file ending in `extension`: ".so", ".dll") and the build script
+/// OUT_DIR of the FMU crate in cargo's JSON messages.
+pub fn parse_cargo_messages<'a>(
+    lines: impl IntoIterator<Item = &'a str>,
+    extension: &str,
+) -> Result<Artifacts> {
     let mut out_dirs: HashMap<String, PathBuf> = HashMap::new();
     let mut cdylib: Option<(String, PathBuf)> = None;
     let mut finished_ok = None;
@@ -112,7 +116,7 @@ pub fn parse_cargo_messages<'a>(lines: impl IntoIterator<Item = &'a str>) -> Res
                         .into_iter()
                         .flatten()
                         .filter_map(Value::as_str)
-                        .find(|f| f.ends_with(".so"));
+                        .find(|f| f.ends_with(extension));
                     if let Some(so) = so {
                         cdylib = Some((package_id, PathBuf::from(so)));
                     }
@@ -132,8 +136,9 @@ pub fn parse_cargo_messages<'a>(lines: impl IntoIterator<Item = &'a str>) -> Res
     Ok(Artifacts { cdylib, out_dir })
 }
 
-/// Runs the release build, streaming cargo's rendered diagnostics to stderr.
-pub fn cargo_build(root: &Path) -> Result<Artifacts> {
+/// Runs the release build (for `target`, else the host), streaming cargo's rendered
+/// diagnostics to stderr.
+pub fn cargo_build(root: &Path, target: Option<&str>) -> Result<Artifacts> {
     let mut cmd = cmd::cargo();
     cmd.args([
         "build",
@@ -144,6 +149,12 @@ pub fn cargo_build(root: &Path) -> Result<Artifacts> {
     ])
     .current_dir(root)
     .stdout(Stdio::piped());
+    if let Some(target) = target {
+        cmd.args(["--target", target]);
+        if target == win64::TARGET {
+            win64::set_bindgen_env(&mut cmd)?;
+        }
+    }
     let mut child = cmd
         .spawn()
         .map_err(|e| format!("cannot run `{}`: {e}", cmd::display(&cmd)))?;
@@ -160,7 +171,12 @@ pub fn cargo_build(root: &Path) -> Result<Artifacts> {
         )
         .into());
     }
-    parse_cargo_messages(lines.iter().map(String::as_str))
+    let extension = if target.is_some_and(|t| t.contains("windows")) {
+        ".dll"
+    } else {
+        ".so"
+    };
+    parse_cargo_messages(lines.iter().map(String::as_str), extension)
 }
 
 /// Builds a test or bench target without running it (`cargo <args> --no-run
@@ -217,6 +233,30 @@ pub fn defined_symbols(nm: &str) -> Vec<String> {
         .collect()
 }
 
+/// The FMI 2.0 functions missing from `exported` (names a binary exports).
+pub fn missing_functions(exported: &[String]) -> Vec<&'static str> {
+    FMI2_FUNCTIONS
+        .iter()
+        .copied()
+        .filter(|f| !exported.iter().any(|s| s == f))
+        .collect()
+}
+
+/// Fails unless `binary` exports all 44 FMI 2.0 functions.
+pub fn check_exports(binary: &Path, exported: &[String]) -> Result<()> {
+    let missing = missing_functions(exported);
+    if missing.is_empty() {
+        return Ok(());
+    }
+    Err(format!(
+        "{} does not export {} of the 44 FMI 2.0 functions: {}",
+        binary.display(),
+        missing.len(),
+        missing.join(", ")
+    )
+    .into())
+}
+
 /// The binary must load on any Linux host and export the whole FMI 2.0 API.
 fn check_binary(so: &Path) -> Result<()> {
     let dynamic = cmd::output("readelf", ["-d".as_ref(), so.as_os_str()])
@@ -236,22 +276,7 @@ fn check_binary(so: &Path) -> Result<()> {
         "nm",
         ["-D".as_ref(), "--defined-only".as_ref(), so.as_os_str()],
     )?;
-    let symbols = defined_symbols(&nm);
-    let missing: Vec<&str> = FMI2_FUNCTIONS
-        .iter()
-        .copied()
-        .filter(|f| !symbols.iter().any(|s| s == f))
-        .collect();
-    if !missing.is_empty() {
-        return Err(format!(
-            "{} does not export {} of the 44 FMI 2.0 functions: {}",
-            so.display(),
-            missing.len(),
-            missing.join(", ")
-        )
-        .into());
-    }
-    Ok(())
+    check_exports(so, &defined_symbols(&nm))
 }
 
 /// Files under `dir`, recursively, as (path, forward-slash name relative to `dir`), sorted.
@@ -297,10 +322,27 @@ fn write_zip(path: &Path, entries: &[(String, Vec<u8>, u32)]) -> Result<()> {
     Ok(())
 }
 
+/// Every entry under binaries/ must be one of `expected`: nothing of the test rig (the Wine
+/// stub bcryptprimitives.dll above all) may ever ship.
+pub fn check_binaries_entries<'a>(
+    names: impl IntoIterator<Item = &'a str>,
+    expected: &[String],
+) -> Result<()> {
+    let stray: Vec<&str> = names
+        .into_iter()
+        .filter(|n| n.starts_with("binaries/") && !expected.iter().any(|e| e == n))
+        .collect();
+    if stray.is_empty() {
+        Ok(())
+    } else {
+        Err(format!("the .fmu would carry unexpected binaries: {stray:?}").into())
+    }
+}
+
 /// Builds and packages the .fmu; returns its path.
 pub fn build_fmu(root: &Path) -> Result<PathBuf> {
     println!("xtask fmu: building halfcar-fmu (release)");
-    let art = cargo_build(root)?;
+    let art = cargo_build(root, None)?;
     let md_path = art.out_dir.join("modelDescription.xml");
     let xml = fs::read_to_string(&md_path)
         .map_err(|e| format!("cannot read {}: {e}", md_path.display()))?;
@@ -320,6 +362,30 @@ pub fn build_fmu(root: &Path) -> Result<PathBuf> {
             0o755,
         ),
     ];
+    match win64::missing_toolchain() {
+        Some(why) => println!(
+            "xtask fmu: NOT building binaries/win64: {why}; this .fmu carries linux64 only"
+        ),
+        None => {
+            let win = win64::build(root)?;
+            // One modelDescription.xml serves both binaries: both builds must have made it.
+            let win_xml = fs::read_to_string(win.out_dir.join("modelDescription.xml"))?;
+            if win_xml != xml {
+                return Err("the win64 build generated a different modelDescription.xml".into());
+            }
+            entries.push((
+                format!("binaries/win64/{id}.dll"),
+                fs::read(win.cdylib)?,
+                0o755,
+            ));
+        }
+    }
+    let binaries: Vec<String> = [
+        format!("binaries/linux64/{id}.so"),
+        format!("binaries/win64/{id}.dll"),
+    ]
+    .into();
+    check_binaries_entries(entries.iter().map(|e| e.0.as_str()), &binaries)?;
     let resources = root.join("resources");
     if resources.is_dir() {
         for (path, rel) in files_under(&resources)? {
@@ -369,7 +435,7 @@ mod tests {
             r#"{"reason":"compiler-artifact","package_id":"path+file:///w#halfcar-fmu@0.1.0","target":{"name":"halfcar_fmu","kind":["cdylib","rlib"]},"filenames":["/t/release/libhalfcar_fmu.so","/t/release/libhalfcar_fmu.rlib"]}"#,
             r#"{"reason":"build-finished","success":true}"#,
         ];
-        let a = parse_cargo_messages(lines).unwrap();
+        let a = parse_cargo_messages(lines, ".so").unwrap();
         assert_eq!(a.cdylib, PathBuf::from("/t/release/libhalfcar_fmu.so"));
         assert_eq!(a.out_dir, PathBuf::from("/t/build/h-1/out"));
     }
@@ -377,7 +443,7 @@ mod tests {
     #[test]
     fn failed_build_is_an_error() {
         let lines = [r#"{"reason":"build-finished","success":false}"#];
-        assert!(parse_cargo_messages(lines).is_err());
+        assert!(parse_cargo_messages(lines, ".so").is_err());
     }
 
     #[test]
@@ -388,5 +454,43 @@ mod tests {
         assert_eq!(needed_libs(dynamic), ["libgcc_s.so.1", "libc.so.6"]);
         let nm = "0000000000012340 T fmi2DoStep\n0000000000012350 T fmi2GetReal@@V1\n";
         assert_eq!(defined_symbols(nm), ["fmi2DoStep", "fmi2GetReal"]);
+    }
+
+    #[test]
+    fn finds_the_dll_of_a_windows_build() {
+        let lines = [
+            r#"{"reason":"build-script-executed","package_id":"h 0.1.0","out_dir":"/t/w/build/h-2/out"}"#,
+            r#"{"reason":"compiler-artifact","package_id":"h 0.1.0","target":{"name":"halfcar_fmu","kind":["cdylib","rlib"]},"filenames":["/t/w/release/halfcar_fmu.dll","/t/w/release/libhalfcar_fmu.dll.a","/t/w/release/libhalfcar_fmu.rlib"]}"#,
+        ];
+        let a = parse_cargo_messages(lines, ".dll").unwrap();
+        assert_eq!(a.cdylib, PathBuf::from("/t/w/release/halfcar_fmu.dll"));
+    }
+
+    #[test]
+    fn missing_exports_are_named() {
+        let mut exported: Vec<String> = FMI2_FUNCTIONS.iter().map(|f| f.to_string()).collect();
+        assert!(missing_functions(&exported).is_empty());
+        exported.retain(|f| f != "fmi2DoStep");
+        assert_eq!(missing_functions(&exported), ["fmi2DoStep"]);
+    }
+
+    #[test]
+    fn only_the_two_fmu_binaries_may_ship() {
+        let expected = [
+            "binaries/linux64/M.so".to_string(),
+            "binaries/win64/M.dll".into(),
+        ];
+        let ok = [
+            "modelDescription.xml",
+            "binaries/linux64/M.so",
+            "binaries/win64/M.dll",
+        ];
+        assert!(check_binaries_entries(ok, &expected).is_ok());
+        let stub = [
+            "binaries/win64/M.dll",
+            "binaries/win64/bcryptprimitives.dll",
+        ];
+        let e = check_binaries_entries(stub, &expected).unwrap_err();
+        assert!(e.to_string().contains("bcryptprimitives.dll"), "{e}");
     }
 }

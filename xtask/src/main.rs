@@ -11,6 +11,8 @@ mod report;
 mod runner;
 mod sanitize;
 mod test;
+mod win64;
+mod wine;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
