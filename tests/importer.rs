@@ -372,3 +372,110 @@ fn model_exchange_rk4_matches_co_simulation() {
     );
     Common::terminate(&mut me).expect("fmi2Terminate");
 }
+
+/// This build's platform folder name, as in `binaries/<platform>/`.
+const PLATFORM: &str = if cfg!(windows) { "win64" } else { "linux64" };
+
+/// Where the CS series are written: `$HALFCAR_SERIES_DIR`, else target/platform-series.
+fn series_dir() -> PathBuf {
+    match std::env::var_os("HALFCAR_SERIES_DIR") {
+        Some(p) => PathBuf::from(p),
+        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("target/platform-series"),
+    }
+}
+
+/// Passive and self-tuning CS series, one line per (mode, time), every float written with
+/// `{:?}` (the shortest text that reads back to the same bits).
+fn series_text(import: &Fmi2Import) -> String {
+    let mut text = format!("mode,time,{}\n", OUTPUTS.join(","));
+    for mode in [PASSIVE, SELF_TUNING] {
+        for (t, y) in run_cs(import, mode) {
+            let values: Vec<String> = y.iter().map(|v| format!("{v:?}")).collect();
+            text.push_str(&format!("{mode},{t:?},{}\n", values.join(",")));
+        }
+    }
+    text
+}
+
+fn parse_series(text: &str) -> Vec<Vec<f64>> {
+    text.lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().expect("a number")).collect())
+        .collect()
+}
+
+/// The same FMU source built for Linux and for Windows must compute the same CS series.
+/// Tolerance 1e-12 of the signal's peak, and 1e-12 relative wherever a value exceeds 1e-6 of
+/// its peak: both binaries come from one source through one rustc/LLVM for the same x86_64
+/// SSE2 arithmetic, so +-*/ and sqrt round identically; only libm's transcendental functions
+/// (glibc's on Linux, mingw-w64's on Windows) may differ in the last bit, and a last-bit
+/// difference in the LQR synthesis or a step matrix grows by far less than 1e4 over 2 s of a
+/// damped system. Near zero (before the bump) a relative figure means nothing: there the
+/// peak-scaled bound holds.
+///
+/// Writes `<series dir>/<platform>.csv`; with `HALFCAR_COMPARE_PLATFORM=linux64` (as the
+/// Wine stage sets) compares with that platform's file, which must exist.
+#[test]
+#[ignore = "needs the packaged FMU: cargo xtask fmu, then cargo test --test importer -- --ignored"]
+fn co_simulation_series_agree_across_platforms() {
+    let import = import();
+    let text = series_text(&import);
+    let dir = series_dir();
+    std::fs::create_dir_all(&dir).unwrap();
+    let mine = dir.join(format!("{PLATFORM}.csv"));
+    std::fs::write(&mine, &text).unwrap();
+    eprintln!("wrote {}", mine.display());
+    let Some(other) = std::env::var_os("HALFCAR_COMPARE_PLATFORM") else {
+        return;
+    };
+    let other = dir.join(format!("{}.csv", other.to_string_lossy()));
+    let theirs = std::fs::read_to_string(&other)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", other.display()));
+    let (a, b) = (parse_series(&text), parse_series(&theirs));
+    assert_eq!(a.len(), b.len(), "row counts differ");
+    assert_eq!(a.len(), 2 * 2001);
+    let columns = OUTPUTS.len();
+    let (mut worst_of_peak, mut worst_relative, mut differing) = (0.0_f64, 0.0_f64, 0);
+    for mode in [PASSIVE, SELF_TUNING] {
+        let rows = |s: &[Vec<f64>]| -> Vec<Vec<f64>> {
+            s.iter()
+                .filter(|r| r[0] == f64::from(mode))
+                .cloned()
+                .collect()
+        };
+        let (ra, rb) = (rows(&a), rows(&b));
+        for c in 2..2 + columns {
+            let peak = ra.iter().map(|r| r[c].abs()).fold(0.0, f64::max);
+            for (x, y) in ra.iter().zip(&rb) {
+                assert_eq!(x[1], y[1], "times differ");
+                let (p, q) = (x[c], y[c]);
+                if p.to_bits() != q.to_bits() {
+                    differing += 1;
+                }
+                let d = (p - q).abs();
+                worst_of_peak = worst_of_peak.max(d / peak.max(f64::MIN_POSITIVE));
+                assert!(
+                    d <= 1e-12 * peak,
+                    "mode {mode} {} t = {}: {PLATFORM} {p:e} vs {q:e} (peak {peak:e})",
+                    OUTPUTS[c - 2],
+                    x[1]
+                );
+                let size = p.abs().max(q.abs());
+                if size > 1e-6 * peak {
+                    worst_relative = worst_relative.max(d / size);
+                    assert!(
+                        d <= 1e-12 * size,
+                        "mode {mode} {} t = {}: {PLATFORM} {p:e} vs {q:e}",
+                        OUTPUTS[c - 2],
+                        x[1]
+                    );
+                }
+            }
+        }
+    }
+    eprintln!(
+        "{PLATFORM} vs {}: {differing} of {} values differ in any bit; max |d|/peak = {worst_of_peak:.3e}, max relative = {worst_relative:.3e}",
+        other.display(),
+        a.len() * columns
+    );
+}

@@ -188,6 +188,10 @@ const STAGES: &[(&str, StageFn)] = &[
             .env("HALFCAR_FMU", ctx.fmu()?);
         cmd::run_in(&mut c, root)
     }),
+    ("windows tests (wine)", |root, ctx| {
+        // The same Rust tests, built for win64 and run under Wine on the .fmu's DLL.
+        crate::wine::run(root, ctx.fmu()?)
+    }),
     ("demo report", |root, _| {
         // tests/python/test_demo.py checks target/report/; it builds without a browser.
         crate::demo::run(root)
