@@ -246,6 +246,39 @@ const GROUPS: [(&str, &str); 5] = [
     ("independent", "Independent variable"),
 ];
 
+/// The step sizes explicit Model Exchange solvers need. The eigenvalues are those of the
+/// default parameters' linear model (tests/python/test_step_limits.py recomputes them with
+/// scipy and checks every figure in the cells with an id, and that FMPy's Euler is stable
+/// just below the limit and diverges just above it). A stable step is stable on any input:
+/// `h·λ` must lie in the solver's stability region for every eigenvalue `λ`.
+const EXPLICIT_STEPS: &str = "<h2>Step sizes for explicit Model Exchange solvers</h2>
+<p>Co-Simulation needs none of this: the FMU integrates itself exactly per road piece. In Model
+Exchange the host's solver sets the step. The fastest dynamics of the default model are the
+ISO 2631-1 weighting filter's 100 Hz band limit (part of the comfort outputs) and the two
+wheel-hop modes near 8 Hz with about 9 % damping; an explicit solver whose step puts
+<code>h&middot;&lambda;</code> outside its stability region for any eigenvalue
+<code>&lambda;</code> diverges (the FMU then returns <code>fmi2Error</code>: a state is not
+finite). Eigenvalues <code>&lambda; = &minus;&zeta;&omega; &plusmn; i&omega;&radic;(1&minus;&zeta;&sup2;)</code>
+of the default parameters, and the largest stable step of explicit Euler
+(<code>h &lt; 2&zeta;/&omega;</code>) and of classical RK4:</p>
+<table>
+<tr><th>mode</th><th>f = &omega;/2&pi;</th><th>&zeta;</th><th>Euler: h &lt;</th><th>RK4: h &lt;</th></tr>
+<tr><td>Wk filter band limit (comfort outputs)</td><td id=\"wk-f\">100.0 Hz</td><td id=\"wk-zeta\">0.707</td><td id=\"wk-euler\">2.25 ms</td><td id=\"wk-rk4\">4.30 ms</td></tr>
+<tr><td>wheel hop front, passive</td><td id=\"hop-front-passive-f\">7.63 Hz</td><td id=\"hop-front-passive-zeta\">0.094</td><td id=\"hop-front-passive-euler\">3.93 ms</td><td id=\"hop-front-passive-rk4\">61.5 ms</td></tr>
+<tr><td>wheel hop rear, passive</td><td id=\"hop-rear-passive-f\">8.34 Hz</td><td id=\"hop-rear-passive-zeta\">0.106</td><td id=\"hop-rear-passive-euler\">4.03 ms</td><td id=\"hop-rear-passive-rk4\">56.4 ms</td></tr>
+<tr><td>wheel hop front, self_tuning (unsaturated)</td><td id=\"hop-front-self_tuning-f\">7.17 Hz</td><td id=\"hop-front-self_tuning-zeta\">0.065</td><td id=\"hop-front-self_tuning-euler\">2.90 ms</td><td id=\"hop-front-self_tuning-rk4\">65.0 ms</td></tr>
+<tr><td>wheel hop rear, self_tuning (unsaturated)</td><td id=\"hop-rear-self_tuning-f\">8.02 Hz</td><td id=\"hop-rear-self_tuning-zeta\">0.075</td><td id=\"hop-rear-self_tuning-euler\">2.99 ms</td><td id=\"hop-rear-self_tuning-rk4\">58.3 ms</td></tr>
+</table>
+<p>So explicit Euler needs <strong>h &lt; 2.25 ms</strong> and RK4 <strong>h &lt; 4.3 ms</strong>
+for stability; for accuracy use 1 ms or less (FMPy's <code>Euler</code> at 0.1 ms is within
+about 1 % of the reference on the bump). The FMU Compliance Checker's default Model Exchange
+run, explicit Euler at <code>stopTime/500</code> = 10 ms, is beyond both limits and diverges:
+run it with <code>-h 1e-3</code>. The body modes (0.6&ndash;1.0 Hz) need no care, and
+saturation of the actuator turns the self-tuning car into the passive one, whose limits are
+above. The <code>semi_active</code> damper may drop to <code>damping_min</code> (0 by default),
+where only the tire damps the body modes: explicit Euler then slowly adds energy at any
+practical step, so use RK4, CVode or Co-Simulation for that mode.</p>";
+
 /// Renders documentation/index.html.
 pub fn render(info: &ModelInfo) -> String {
     let name = esc(info.attr("modelName"));
@@ -375,6 +408,7 @@ pub fn render(info: &ModelInfo) -> String {
         }
         let _ = writeln!(w, "</table>");
     }
+    let _ = writeln!(w, "{EXPLICIT_STEPS}");
     let _ = writeln!(
         w,
         "<h2>Using it from Python (FMPy)</h2>\n<pre><code>from fmpy import simulate_fmu\n\
