@@ -1806,9 +1806,13 @@ const RESOURCE_CASES: &[(&str, fn())] = &[
         must_work(&format!("{uri}/"));
     }),
     ("percent_encoded_everything", || {
-        // Every byte but the slashes escaped (lower-case hex) is still the same folder.
-        let mut uri = String::from("file://");
-        for b in uri_path(&resources_dir()).bytes() {
+        // Every byte but the slashes escaped (lower-case hex) is still the same folder. A
+        // Windows drive letter stays as it is: `file:///%5a%3a/` names no drive (url refuses
+        // it, as a host would never write it).
+        let path = uri_path(&resources_dir());
+        let drive = if cfg!(windows) { 3 } else { 0 };
+        let mut uri = format!("file://{}", &path[..drive]);
+        for b in path[drive..].bytes() {
             if b == b'/' {
                 uri.push('/');
             } else {

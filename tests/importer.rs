@@ -404,15 +404,14 @@ fn parse_series(text: &str) -> Vec<Vec<f64>> {
         .collect()
 }
 
-/// The same FMU source built for Linux and for Windows must compute the same CS series.
-/// Tolerance 1e-12 of the signal's peak, and 1e-12 relative wherever a value exceeds 1e-6 of
-/// its peak: both binaries come from one source through one rustc/LLVM for the same x86_64
-/// SSE2 arithmetic, so +-*/ and sqrt round identically; only libm's transcendental functions
-/// (glibc's on Linux, mingw-w64's on Windows) may differ in the last bit, and a last-bit
-/// difference in the LQR synthesis or a step matrix grows by far less than 1e4 over 2 s of a
-/// damped system. Near zero (before the bump) a relative figure means nothing: there the
-/// peak-scaled bound holds.
-///
+/// The same FMU source built for Linux and for Windows must compute the same CS series, to
+/// 1e-12 of each signal's peak over the run. Both binaries come from one source through one
+/// rustc/LLVM for the same x86_64 SSE2 arithmetic, so +-*/ and sqrt round identically; only
+/// libm's transcendental functions (glibc's on Linux, mingw-w64's msvcrt-based ones on
+/// Windows) may differ in the last bit. Measured: passive is bit-identical; self_tuning, whose
+/// preview controller is synthesised with exp/sin/cos, differs by at most 4e-14 of the peak.
+/// A point-by-point relative bound would not hold where a signal crosses zero (1e-11 there),
+/// which says nothing about the model, so the peak is the scale.
 /// Writes `<series dir>/<platform>.csv`; with `HALFCAR_COMPARE_PLATFORM=linux64` (as the
 /// Wine stage sets) compares with that platform's file, which must exist.
 #[test]
@@ -444,6 +443,7 @@ fn co_simulation_series_agree_across_platforms() {
                 .collect()
         };
         let (ra, rb) = (rows(&a), rows(&b));
+        let differing_before = differing;
         for c in 2..2 + columns {
             let peak = ra.iter().map(|r| r[c].abs()).fold(0.0, f64::max);
             for (x, y) in ra.iter().zip(&rb) {
@@ -460,21 +460,21 @@ fn co_simulation_series_agree_across_platforms() {
                     OUTPUTS[c - 2],
                     x[1]
                 );
+                // Reported, not asserted (see above): relative to values above 1e-3 of peak.
                 let size = p.abs().max(q.abs());
-                if size > 1e-6 * peak {
+                if size > 1e-3 * peak {
                     worst_relative = worst_relative.max(d / size);
-                    assert!(
-                        d <= 1e-12 * size,
-                        "mode {mode} {} t = {}: {PLATFORM} {p:e} vs {q:e}",
-                        OUTPUTS[c - 2],
-                        x[1]
-                    );
                 }
             }
         }
+        eprintln!(
+            "mode {mode}: {} of {} values differ in any bit",
+            differing - differing_before,
+            ra.len() * columns
+        );
     }
     eprintln!(
-        "{PLATFORM} vs {}: {differing} of {} values differ in any bit; max |d|/peak = {worst_of_peak:.3e}, max relative = {worst_relative:.3e}",
+        "{PLATFORM} vs {}: {differing} of {} values differ in any bit; max |d|/peak = {worst_of_peak:.3e}, max relative above 1e-3 of peak = {worst_relative:.3e}",
         other.display(),
         a.len() * columns
     );

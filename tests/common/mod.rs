@@ -40,8 +40,14 @@ impl Sink {
         self.0.lock().unwrap().len()
     }
 
+    /// The last record; clones only that one, as tests call it once per refused call.
     pub fn last(&self) -> Record {
-        self.records().pop().expect("a log record")
+        self.0
+            .lock()
+            .unwrap()
+            .last()
+            .cloned()
+            .expect("a log record")
     }
 
     /// The records logged from index `start` on.

@@ -34,6 +34,8 @@ tasks:
          measured in the same run (`cargo xtask bench --callgrind` for instruction counts)
   fuzz [SECONDS]  each cargo-fuzz target for SECONDS (default 45) on the committed corpus
   sanitize  valgrind memcheck: FMPy CS+ME 1 s and the importer tests
+  wine   build the .fmu, then run the Rust tests for x86_64-pc-windows-gnu under Wine on its
+         win64 DLL (the `windows tests (wine)` stage of `test`)
   test   fmt check, clippy, cargo test, build the .fmu, set up target/venv, run pytest";
 
 /// The workspace root: xtask lives one level below it.
@@ -52,6 +54,7 @@ fn main() -> ExitCode {
         Some("demo") => demo::run(&root),
         Some("test") => test::run(&root),
         Some("sanitize") => sanitize::run(&root),
+        Some("wine") => fmu::build_fmu(&root).and_then(|fmu| wine::run(&root, &fmu)),
         Some("fuzz") => match args.get(1).map(|a| a.parse::<u64>()) {
             None => fuzz::run(&root, fuzz::SECONDS_PER_TARGET),
             Some(Ok(seconds)) => fuzz::run(&root, seconds),
