@@ -63,15 +63,18 @@ fn build_prng_stub(dir: &Path) -> Result<PathBuf> {
     fs::create_dir_all(dir)?;
     let source = dir.join("bcryptprimitives.c");
     fs::write(&source, PRNG_STUB)?;
-    let dll = dir.join("bcryptprimitives.dll");
+    // Linked beside it and renamed: a Wine process starting meanwhile (a second run) must
+    // never find a half-written DLL (it exits with STATUS_DLL_NOT_FOUND).
+    let part = dir.join("bcryptprimitives.dll.part");
     cmd::run_in(
         Command::new(win64::LINKER)
             .args(["-shared", "-O2", "-s", "-o"])
-            .arg(&dll)
+            .arg(&part)
             .arg(&source)
             .arg("-ladvapi32"),
         dir,
     )?;
+    fs::rename(&part, dir.join("bcryptprimitives.dll"))?;
     Ok(dir.to_path_buf())
 }
 
