@@ -203,6 +203,10 @@ const STAGES: &[(&str, StageFn)] = &[
             .env("HALFCAR_FMU", ctx.fmu()?);
         cmd::run_in(&mut c, root)
     }),
+    ("windows tests (wine)", |root, ctx| {
+        // The same Rust tests, built for win64 and run under Wine on the .fmu's DLL.
+        crate::wine::run(root, ctx.fmu()?)
+    }),
     ("python venv", |root, ctx| {
         // The venv lives in the same target dir as the .fmu: <target>/fmu/X.fmu.
         let fmu = ctx.fmu()?.to_path_buf();
