@@ -19,6 +19,8 @@ struct Var {
     start: Option<String>,
     unit: Option<String>,
     derivative: Option<usize>,
+    min: Option<String>,
+    max: Option<String>,
 }
 
 fn attrs(e: &BytesStart) -> HashMap<String, String> {
@@ -88,6 +90,8 @@ fn main() {
                             start: None,
                             unit: None,
                             derivative: None,
+                            min: None,
+                            max: None,
                         });
                     }
                     "Real" | "Integer" | "Enumeration" | "Boolean" | "String" if in_variable => {
@@ -96,6 +100,8 @@ fn main() {
                         v.start = a.get("start").cloned();
                         v.unit = a.get("unit").cloned();
                         v.derivative = a.get("derivative").map(|d| d.parse().expect("derivative"));
+                        v.min = a.get("min").cloned();
+                        v.max = a.get("max").cloned();
                     }
                     _ => {}
                 }
@@ -279,9 +285,14 @@ fn main() {
                 .map(|f| f.to_uppercase().collect::<String>() + c.as_str())
                 .unwrap_or_default()
         };
+        // Bounds of Reals only: Integer bounds are checked by the model's own enumerations.
+        let bound = |b: &Option<String>| match (v.kind.as_str(), b) {
+            ("Real", Some(x)) => format!("Some({:?})", x.parse::<f64>().expect("real bound")),
+            _ => "None".to_string(),
+        };
         writeln!(
             rs,
-            "    Variable {{ name: {:?}, value_reference: {}, kind: Kind::{}, causality: Causality::{}, variability: Variability::{}, initial: Initial::{}, start: {}, unit: {:?}, description: {:?}, slot: {} }},",
+            "    Variable {{ name: {:?}, value_reference: {}, kind: Kind::{}, causality: Causality::{}, variability: Variability::{}, initial: Initial::{}, start: {}, min: {}, max: {}, unit: {:?}, description: {:?}, slot: {} }},",
             v.name,
             v.vr,
             v.kind,
@@ -289,6 +300,8 @@ fn main() {
             cap(&v.variability),
             cap(v.initial.as_deref().unwrap_or("none")),
             start,
+            bound(&v.min),
+            bound(&v.max),
             v.unit.as_deref().unwrap_or(""),
             v.description,
             *slot

@@ -3,4 +3,5 @@
 
 pub mod fmi2;
 pub mod model;
+pub mod number;
 pub mod variables;

@@ -93,6 +93,10 @@ pub struct Variable {
     pub initial: Initial,
     /// Declared start value.
     pub start: Start,
+    /// Declared `min` of a Real (None if not declared).
+    pub min: Option<f64>,
+    /// Declared `max` of a Real (None if not declared).
+    pub max: Option<f64>,
     /// SI unit as declared (empty for non-Real).
     pub unit: &'static str,
     /// One-line description.

@@ -461,13 +461,13 @@ fn input_and_output_derivatives_in_co_simulation() {
                 .contains("body_heave (vr 28) is not an input")
         );
         assert_eq!(fmi2DoStep(c, 0.0, 0.01, 1), OK);
-        // Speed 40/3.6 + 2 m/s² · 0.01 s at the end of the step.
-        assert!((get(c, "vehicle_speed") - (40.0 / 3.6 + 0.02)).abs() < 1e-12);
+        // The host's input is as it set it; the model drives on at 40/3.6 + 2 m/s² · 0.01 s.
+        assert_eq!(get(c, "vehicle_speed"), 40.0 / 3.6);
         assert_eq!(
             fmi2GetRealOutputDerivatives(c, &vr("distance_travelled"), 1, &1, &mut d),
             OK
         );
-        assert!((d - get(c, "vehicle_speed")).abs() < 1e-9, "{d}");
+        assert!((d - (40.0 / 3.6 + 0.02)).abs() < 1e-12, "{d}");
         assert_eq!(
             fmi2GetRealOutputDerivatives(c, &vr("vehicle_speed"), 1, &1, &mut d),
             ERROR
@@ -562,6 +562,113 @@ fn do_step_and_get_real_do_not_allocate() {
             allocations() > before,
             "the allocation counter is not counting"
         );
+        fmi2FreeInstance(c);
+    }
+}
+
+/// fmi2SetReal of several values through the C ABI.
+fn set_many(c: fmi_sys::fmi2::fmi2Component, pairs: &[(&str, f64)]) -> fmi_sys::fmi2::fmi2Status {
+    let refs: Vec<u32> = pairs.iter().map(|(n, _)| vr(n)).collect();
+    let values: Vec<f64> = pairs.iter().map(|&(_, x)| x).collect();
+    // SAFETY: a live instance; arrays of refs.len() elements.
+    unsafe { fmi2SetReal(c, refs.as_ptr(), refs.len(), values.as_ptr()) }
+}
+
+#[test]
+fn a_multi_value_set_real_is_all_or_nothing_in_any_order() {
+    // Issue 11, finding 1, as the review's ctypes probe did it.
+    for pairs in [
+        [("damping_min", 6000.0), ("damping_max", 8000.0)],
+        [("damping_max", 8000.0), ("damping_min", 6000.0)],
+    ] {
+        let sink = Sink::default();
+        let c = initialised_cs(&sink, None);
+        assert_eq!(set_many(c, &pairs), OK, "{pairs:?}: {:?}", sink.records());
+        assert_eq!(
+            (get(c, "damping_min"), get(c, "damping_max")),
+            (6000.0, 8000.0)
+        );
+        // SAFETY: a live instance.
+        unsafe { fmi2FreeInstance(c) };
+    }
+    let sink = Sink::default();
+    let c = initialised_cs(&sink, None);
+    let start = sink.len();
+    assert_eq!(
+        set_many(c, &[("sprung_mass", 1500.0), ("damping_min", -5.0)]),
+        ERROR
+    );
+    assert_eq!(get(c, "sprung_mass"), 1700.0);
+    let lines = sink.since(start);
+    assert_eq!(lines.len(), 1, "{lines:?}");
+    assert!(
+        lines[0]
+            .message
+            .starts_with("fmi2SetReal: damping_min = -5 is invalid")
+            && lines[0]
+                .message
+                .contains("this call set sprung_mass = 1500 kg, damping_min = -5"),
+        "{:?}",
+        lines[0]
+    );
+    // SAFETY: a live instance.
+    unsafe { fmi2FreeInstance(c) };
+}
+
+#[test]
+fn do_step_leaves_the_hosts_inputs_exactly_as_set() {
+    // Issue 11, finding 3: speed 10 m/s with d/dt = 1 m/s², one step of 0.5 s.
+    let sink = Sink::default();
+    let c = initialised_cs(&sink, None);
+    assert_eq!(set(c, "vehicle_speed", 10.0), OK);
+    // SAFETY: a live instance; one-element arrays.
+    unsafe {
+        assert_eq!(
+            fmi2SetRealInputDerivatives(c, &vr("vehicle_speed"), 1, &1, &1.0),
+            OK
+        );
+        assert_eq!(fmi2DoStep(c, 0.0, 0.5, 1), OK);
+    }
+    assert_eq!(get(c, "vehicle_speed"), 10.0);
+    // The extrapolation happened inside: s = 10·0.5 + 1·0.5²/2 = 5.125 m (RK4 is exact on it).
+    assert!((get(c, "distance_travelled") - 5.125).abs() < 1e-12);
+    // SAFETY: a live instance.
+    unsafe { fmi2FreeInstance(c) };
+}
+
+#[test]
+fn a_stiff_car_is_stepped_stably_or_refused_never_ok_on_a_diverging_state() {
+    // Issue 11, finding 2: internal_step = 1e-3 s (inside its declared range) on a car whose
+    // front wheel mode (0.05 kg, overdamped: a pole near −(cs + ct + damping_max)/m = −117,500
+    // 1/s) needs RK4 substeps below 2.4e-5 s: every step is OK and the wheel stays on the
+    // 0.1 m bump, or it is refused; never OK while blowing up (the old code diverged on the
+    // bump). 150 steps: the front wheel crosses the bump at 0.09–0.144 s.
+    let sink = Sink::default();
+    let c = instantiate(&sink, c"cs", CS, Some(&resources()));
+    assert_eq!(set(c, "internal_step", 1e-3), OK);
+    assert_eq!(set(c, "unsprung_mass_front", 0.05), OK);
+    // SAFETY: a live instance.
+    unsafe {
+        assert_eq!(fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0), OK);
+        assert_eq!(fmi2EnterInitializationMode(c), OK);
+        assert_eq!(fmi2ExitInitializationMode(c), OK, "{:?}", sink.records());
+        let mut peak: f64 = 0.0;
+        for n in 0..150 {
+            assert_eq!(fmi2DoStep(c, n as f64 * 1e-3, 1e-3, 1), OK, "step {n}");
+            peak = peak.max(get(c, "wheel_displacement_front").abs());
+        }
+        // A wheel this light follows the road (0.1 m) plus a little of the body's motion.
+        assert!(peak < 0.12, "{peak}");
+        // Too stiff for any allowed substep: the re-tune is refused with the culprit named.
+        assert_eq!(set(c, "unsprung_mass_front", 1e-7), ERROR);
+        assert!(
+            sink.last()
+                .message
+                .contains("unsprung_mass_front = 1e-7 kg makes it so"),
+            "{:?}",
+            sink.last()
+        );
+        assert_eq!(fmi2DoStep(c, 0.15, 1e-3, 1), OK);
         fmi2FreeInstance(c);
     }
 }

@@ -990,6 +990,10 @@ const ARGUMENT_CASES: &[(&str, fn())] = &[
     ("wrong_vector_lengths", wrong_vector_lengths),
     ("bad_status_kinds_and_orders", bad_status_kinds_and_orders),
     ("instantiate_arguments", instantiate_arguments),
+    (
+        "fmu_state_pointers_not_handed_out",
+        fmu_state_pointers_not_handed_out,
+    ),
 ];
 
 /// A named call that should be refused.
@@ -1267,6 +1271,56 @@ fn fixed_parameter_after_initialisation() {
         assert_eq!(set(c, "sprung_mass", 1600.0), OK);
         // SAFETY: freed once.
         unsafe { fmi2FreeInstance(c) };
+    }
+}
+
+/// Issue 11, finding 5: FMU-state pointers this instance did not hand out, or already freed,
+/// are refused with a log line and never read through. Before, the unmapped addresses
+/// crashed this child process (SIGSEGV, reported as a crash by the matrix) and the double free
+/// read freed memory.
+fn fmu_state_pointers_not_handed_out() {
+    for kind in [ME, CS] {
+        let sink = Sink::default();
+        let c = initialised(&sink, kind);
+        let other = initialised(&sink, kind);
+        let mut theirs: fmi2FMUstate = null_mut();
+        let mut mine: fmi2FMUstate = null_mut();
+        // SAFETY: live instances; the pointers below are refused, never dereferenced.
+        unsafe {
+            assert_eq!(fmi2GetFMUstate(other, &mut theirs), OK);
+            assert_eq!(fmi2GetFMUstate(c, &mut mine), OK);
+            let freed = mine;
+            assert_eq!(fmi2FreeFMUstate(c, &mut mine), OK);
+            assert!(mine.is_null());
+            let words = ["is not an FMU state of this instance"];
+            for p in [8usize as fmi2FMUstate, 0x7 as fmi2FMUstate, theirs, freed] {
+                refuses(&sink, "fmi2SetFMUstate", &words, || fmi2SetFMUstate(c, p));
+                let mut q = p;
+                refuses(&sink, "fmi2FreeFMUstate", &words, || {
+                    fmi2FreeFMUstate(c, &mut q)
+                });
+                assert_eq!(q, p);
+                let mut n = 0;
+                refuses(&sink, "fmi2SerializedFMUstateSize", &words, || {
+                    fmi2SerializedFMUstateSize(c, p, &mut n)
+                });
+                let mut bytes = [0u8; 16];
+                refuses(&sink, "fmi2SerializeFMUstate", &words, || {
+                    fmi2SerializeFMUstate(c, p, bytes.as_mut_ptr().cast(), bytes.len())
+                });
+                let mut q = p;
+                refuses(&sink, "fmi2GetFMUstate", &words, || {
+                    fmi2GetFMUstate(c, &mut q)
+                });
+            }
+            // Both instances still work.
+            assert_eq!(fmi2GetFMUstate(c, &mut mine), OK);
+            assert_eq!(fmi2SetFMUstate(c, mine), OK);
+            assert_eq!(fmi2FreeFMUstate(c, &mut mine), OK);
+            assert_eq!(fmi2FreeFMUstate(other, &mut theirs), OK);
+            fmi2FreeInstance(other);
+            fmi2FreeInstance(c);
+        }
     }
 }
 

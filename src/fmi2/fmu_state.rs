@@ -16,6 +16,11 @@
 //! | 8 | FNV-1a 64 of everything before it |
 //!
 //! fmi2DeSerializeFMUstate checks them in that order and names the first that is wrong.
+//!
+//! The instance owns every state it hands out, in a registry ([`Instance::fmu_states`]); the
+//! host's `fmi2FMUstate` is only ever compared with the registry's addresses, never read
+//! through, so a freed, foreign or forged pointer is a logged fmi2Error, not a read of memory
+//! that is not ours.
 
 use super::instance::{Instance, Outcome};
 use super::state_machine::{self, Function, Interface, State};
@@ -25,13 +30,10 @@ use crate::model::car_model::snapshot::{self, Reader, put_f64, put_str, put_u8, 
 use crate::variables::{GUID, MODEL_DESCRIPTION};
 use fmi_sys::fmi2::fmi2FMUstate;
 
-/// Marks our snapshots, to refuse pointers that are not (or no longer) one of them.
-const MAGIC: u64 = u64::from_be_bytes(*b"HCFMUst1");
-
 /// First bytes of every serialized FMU state of this FMU.
 pub const SERIAL_MAGIC: [u8; 8] = *b"HCARFMU2";
 /// Version of the serialized layout; bumped whenever it changes.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 
 /// State-machine states by their serialized code (the index).
 const STATES: [State; 8] = [
@@ -48,7 +50,6 @@ const STATES: [State; 8] = [
 /// What fmi2GetFMUstate saves: everything that fmi2SetFMUstate needs to continue from there.
 #[derive(Debug)]
 pub struct FmuState<M: Model> {
-    magic: u64,
     interface: Interface,
     state: State,
     model: M,
@@ -171,7 +172,6 @@ impl<M: Model> Instance<M> {
 
     fn snapshot(&self) -> FmuState<M> {
         FmuState {
-            magic: MAGIC,
             interface: self.interface,
             state: self.state,
             model: self.model.clone(),
@@ -181,70 +181,61 @@ impl<M: Model> Instance<M> {
         }
     }
 
-    /// The snapshot behind `p`, if it is one of ours for this interface.
-    ///
-    /// # Safety
-    /// `p` is non-NULL and points to a live `FmuState<M>` (from fmi2GetFMUstate, not freed).
-    unsafe fn ours<'a>(&self, f: Function, p: fmi2FMUstate) -> Result<&'a mut FmuState<M>, Status> {
-        // SAFETY: per the contract; the magic only catches a host's mix-ups, not forgeries.
-        let saved = unsafe { &mut *p.cast::<FmuState<M>>() };
-        if saved.magic == MAGIC && saved.interface == self.interface {
-            Ok(saved)
-        } else {
-            Err(self.fail(&format!(
-                "{f}: not an FMU state of this FMU's {} interface",
-                self.interface
-            )))
+    /// The position in the registry of the state the host calls `p`, if this instance handed
+    /// it out and it is not freed; `p` is compared, never dereferenced.
+    fn registered(&self, f: Function, p: fmi2FMUstate) -> Result<usize, Status> {
+        if p.is_null() {
+            return Err(self.fail(&format!("{f}: FMUstate is NULL")));
         }
+        self.fmu_states
+            .iter()
+            .position(|s| std::ptr::eq(&raw const **s, p.cast_const().cast()))
+            .ok_or_else(|| {
+                self.fail(&format!(
+                    "{f}: FMUstate {p:p} is not an FMU state of this instance (never handed out \
+                     by its fmi2GetFMUstate or fmi2DeSerializeFMUstate, or already freed)"
+                ))
+            })
     }
 
-    /// Stores `snapshot` in `*slot`: a new state for NULL, else the one there overwritten
-    /// (the host keeps its pointer).
-    ///
-    /// # Safety
-    /// A non-NULL `*slot` is a state from this FMU, not yet freed.
-    unsafe fn store(
-        &self,
+    /// Stores `snapshot` in `*slot`: a new registered state for NULL, else the registered one
+    /// there overwritten (the host keeps its pointer).
+    fn store(
+        &mut self,
         f: Function,
         slot: &mut fmi2FMUstate,
         snapshot: FmuState<M>,
     ) -> Result<(), Status> {
         if slot.is_null() {
-            *slot = Box::into_raw(Box::new(snapshot)).cast();
+            let mut saved = Box::new(snapshot);
+            // The host's handle: the address of the boxed state, which a Vec move keeps.
+            *slot = (&raw mut *saved).cast();
+            self.fmu_states.push(saved);
         } else {
-            // SAFETY: per the contract.
-            let saved = unsafe { self.ours(f, *slot)? };
-            *saved = snapshot;
+            let i = self.registered(f, *slot)?;
+            *self.fmu_states[i] = snapshot;
         }
         Ok(())
     }
 
-    /// fmi2GetFMUstate: a new snapshot in `*slot`, or the one already there overwritten.
-    ///
-    /// # Safety
-    /// A non-NULL `*slot` is a state from this FMU's fmi2GetFMUstate, not yet freed.
-    pub unsafe fn get_fmu_state(&mut self, slot: Option<&mut fmi2FMUstate>) -> Outcome {
+    /// fmi2GetFMUstate: a new snapshot in `*slot`, or the registered one already there
+    /// overwritten.
+    pub fn get_fmu_state(&mut self, slot: Option<&mut fmi2FMUstate>) -> Outcome {
         let f = Function::GetFMUstate;
         self.fmu_states_enabled(f)?;
         let slot = self.non_null(f, "FMUstate", slot)?;
-        // SAFETY: per the contract.
-        unsafe { self.store(f, slot, self.snapshot())? };
+        let snapshot = self.snapshot();
+        self.store(f, slot, snapshot)?;
         Ok(OK)
     }
 
     /// fmi2SetFMUstate: continue from the snapshot, state-machine state included (so a host
     /// may restart from a saved state after an error).
-    ///
-    /// # Safety
-    /// A non-NULL `state` is a state from this FMU's fmi2GetFMUstate, not yet freed.
-    pub unsafe fn set_fmu_state(&mut self, state: fmi2FMUstate) -> Outcome {
+    pub fn set_fmu_state(&mut self, state: fmi2FMUstate) -> Outcome {
         let f = Function::SetFMUstate;
         self.fmu_states_enabled(f)?;
-        if state.is_null() {
-            return Err(self.fail(&format!("{f}: FMUstate is NULL")));
-        }
-        // SAFETY: per the contract.
-        let saved = unsafe { self.ours(f, state)? };
+        let i = self.registered(f, state)?;
+        let saved = &self.fmu_states[i];
         self.model.clone_from(&saved.model);
         self.state = saved.state;
         self.start_time = saved.start_time;
@@ -254,70 +245,41 @@ impl<M: Model> Instance<M> {
     }
 
     /// fmi2FreeFMUstate: frees `*slot` and sets it to NULL; NULL (either level) is a no-op.
-    ///
-    /// # Safety
-    /// A non-NULL `*slot` is a state from this FMU's fmi2GetFMUstate, not yet freed.
-    pub unsafe fn free_fmu_state(&mut self, slot: Option<&mut fmi2FMUstate>) -> Outcome {
+    pub fn free_fmu_state(&mut self, slot: Option<&mut fmi2FMUstate>) -> Outcome {
         let f = Function::FreeFMUstate;
         self.check(f)?;
         let Some(slot) = slot.filter(|s| !s.is_null()) else {
             return Ok(OK);
         };
-        if !self.fmu_state_enabled {
-            return Err(self.fail(&format!(
-                "{f}: not an FMU state of this FMU (canGetAndSetFMUstate=\"false\")"
-            )));
-        }
-        // SAFETY: per the contract; checked to be ours before it is taken back.
-        unsafe {
-            self.ours(f, *slot)?.magic = 0;
-            drop(Box::from_raw(slot.cast::<FmuState<M>>()));
-        }
+        let i = self.registered(f, *slot)?;
+        drop(self.fmu_states.swap_remove(i));
         *slot = std::ptr::null_mut();
         Ok(OK)
     }
 
-    /// The serialized bytes of the state behind `state`.
-    ///
-    /// # Safety
-    /// A non-NULL `state` is a state from this FMU's fmi2GetFMUstate, not yet freed.
-    unsafe fn serialized(&self, f: Function, state: fmi2FMUstate) -> Result<Vec<u8>, Status> {
+    /// The serialized bytes of the registered state `state`.
+    fn serialized(&self, f: Function, state: fmi2FMUstate) -> Result<Vec<u8>, Status> {
         self.serialization_enabled(f)?;
-        if state.is_null() {
-            return Err(self.fail(&format!("{f}: FMUstate is NULL")));
-        }
-        // SAFETY: per the contract.
-        Ok(unsafe { self.ours(f, state)? }.to_bytes())
+        let i = self.registered(f, state)?;
+        Ok(self.fmu_states[i].to_bytes())
     }
 
     /// fmi2SerializedFMUstateSize.
-    ///
-    /// # Safety
-    /// A non-NULL `state` is a state from this FMU's fmi2GetFMUstate, not yet freed.
-    pub unsafe fn serialized_fmu_state_size(
+    pub fn serialized_fmu_state_size(
         &self,
         state: fmi2FMUstate,
         size: Option<&mut usize>,
     ) -> Outcome {
         let f = Function::SerializedFMUstateSize;
-        // SAFETY: per the contract.
-        let bytes = unsafe { self.serialized(f, state)? };
+        let bytes = self.serialized(f, state)?;
         *self.non_null(f, "size", size)? = bytes.len();
         Ok(OK)
     }
 
     /// fmi2SerializeFMUstate: `buffer` must be exactly fmi2SerializedFMUstateSize long.
-    ///
-    /// # Safety
-    /// A non-NULL `state` is a state from this FMU's fmi2GetFMUstate, not yet freed.
-    pub unsafe fn serialize_fmu_state(
-        &self,
-        state: fmi2FMUstate,
-        buffer: Option<&mut [u8]>,
-    ) -> Outcome {
+    pub fn serialize_fmu_state(&self, state: fmi2FMUstate, buffer: Option<&mut [u8]>) -> Outcome {
         let f = Function::SerializeFMUstate;
-        // SAFETY: per the contract.
-        let bytes = unsafe { self.serialized(f, state)? };
+        let bytes = self.serialized(f, state)?;
         let buffer = self.non_null(f, "serializedState", buffer)?;
         if buffer.len() != bytes.len() {
             return Err(self.fail(&format!(
@@ -362,7 +324,6 @@ impl<M: Model> Instance<M> {
         let mut model = M::new(self.resources.clone());
         model.restore(rest)?;
         Ok(FmuState {
-            magic: MAGIC,
             interface,
             state,
             model,
@@ -376,10 +337,7 @@ impl<M: Model> Instance<M> {
     /// bytes of fmi2SerializeFMUstate, possibly of another instance or process. Anything not
     /// exactly such bytes of this FMU is refused with the reason logged; the instance itself
     /// is never touched.
-    ///
-    /// # Safety
-    /// A non-NULL `*slot` is a state from this FMU, not yet freed.
-    pub unsafe fn deserialize_fmu_state(
+    pub fn deserialize_fmu_state(
         &mut self,
         bytes: Option<&[u8]>,
         slot: Option<&mut fmi2FMUstate>,
@@ -391,8 +349,7 @@ impl<M: Model> Instance<M> {
         let snapshot = self
             .deserialized(bytes)
             .map_err(|m| self.fail(&format!("{f}: {m}")))?;
-        // SAFETY: per the contract.
-        unsafe { self.store(f, slot, snapshot)? };
+        self.store(f, slot, snapshot)?;
         Ok(OK)
     }
 }
@@ -429,18 +386,12 @@ mod tests {
     }
 
     /// Serializes the state in `slot` through the instance's functions.
-    ///
-    /// # Safety
-    /// `slot` is a live state of `i`.
-    unsafe fn bytes_of(i: &Inst, slot: fmi2FMUstate) -> Vec<u8> {
+    fn bytes_of(i: &Inst, slot: fmi2FMUstate) -> Vec<u8> {
         let mut n = 0;
-        // SAFETY: per the contract.
-        unsafe {
-            i.serialized_fmu_state_size(slot, Some(&mut n)).unwrap();
-            let mut bytes = vec![0; n];
-            i.serialize_fmu_state(slot, Some(&mut bytes)).unwrap();
-            bytes
-        }
+        i.serialized_fmu_state_size(slot, Some(&mut n)).unwrap();
+        let mut bytes = vec![0; n];
+        i.serialize_fmu_state(slot, Some(&mut bytes)).unwrap();
+        bytes
     }
 
     #[test]
@@ -449,8 +400,7 @@ mod tests {
         let mut i = initialised_cs(&sink);
         i.do_step(0.0, 0.1).unwrap();
         let mut slot: fmi2FMUstate = null_mut();
-        // SAFETY: slot only ever holds what the instance put there.
-        unsafe {
+        {
             i.get_fmu_state(Some(&mut slot)).unwrap();
             let bytes = bytes_of(&i, slot);
             assert_eq!(bytes[..8], SERIAL_MAGIC);
@@ -496,8 +446,7 @@ mod tests {
         let sink = Sink::default();
         let mut i = initialised_cs(&sink);
         let mut slot: fmi2FMUstate = null_mut();
-        // SAFETY: slot only ever holds what the instance put there.
-        unsafe {
+        {
             i.get_fmu_state(Some(&mut slot)).unwrap();
             let good = bytes_of(&i, slot);
             let mut refused = |bytes: &[u8]| {
@@ -551,8 +500,7 @@ mod tests {
             .unwrap();
         i.do_step(0.0, 0.1).unwrap();
         let mut slot: fmi2FMUstate = null_mut();
-        // SAFETY: slot starts NULL and only ever holds what get_fmu_state put there.
-        unsafe {
+        {
             i.get_fmu_state(Some(&mut slot)).unwrap();
             assert!(!slot.is_null());
             let saved = i.model().x;
@@ -579,22 +527,63 @@ mod tests {
     }
 
     #[test]
-    fn foreign_pointers_are_refused() {
+    fn only_registered_states_are_used_and_nothing_is_read_through_the_host_pointer() {
+        // Issue 11, finding 5. Before, each of these was dereferenced to check a magic number:
+        // the unmapped addresses below crashed the test process (SIGSEGV), a double free read
+        // freed memory.
         let sink = Sink::default();
         let mut i = initialised_cs(&sink);
         i.fmu_state_enabled = true;
-        // Same layout, wrong mark: what a stale or mixed-up pointer looks like.
-        let mut fake = Box::new(i.snapshot());
-        fake.magic = 1;
-        let p: fmi2FMUstate = (&raw mut *fake).cast();
-        // SAFETY: p points to a live FmuState.
-        unsafe {
-            assert_eq!(i.set_fmu_state(p), Err(ERROR));
-            assert_eq!(
-                last(&sink).message,
-                "fmi2SetFMUstate: not an FMU state of this FMU's Co-Simulation interface"
+        let refused = |i: &mut Inst, what: &str, call: &mut dyn FnMut(&mut Inst) -> Outcome| {
+            assert_eq!(call(i), Err(ERROR), "{what}");
+            let m = last(&sink).message;
+            assert!(
+                m.contains("is not an FMU state of this instance"),
+                "{what}: {m}"
             );
-            assert_eq!(i.set_fmu_state(null_mut()), Err(ERROR));
+        };
+        // A state of the right type that this instance did not hand out.
+        let mut fake = Box::new(i.snapshot());
+        let foreign: fmi2FMUstate = (&raw mut *fake).cast();
+        // Addresses no allocation owns: page 0 and an odd, misaligned one.
+        let unmapped = [8usize as fmi2FMUstate, 0x7 as fmi2FMUstate, foreign];
+        for p in unmapped {
+            refused(&mut i, "set", &mut |i| i.set_fmu_state(p));
+            refused(&mut i, "size", &mut |i| {
+                i.serialized_fmu_state_size(p, Some(&mut 0))
+            });
+            refused(&mut i, "serialize", &mut |i| {
+                i.serialize_fmu_state(p, Some(&mut [0; 4]))
+            });
+            let mut q = p;
+            refused(&mut i, "free", &mut |i| i.free_fmu_state(Some(&mut q)));
+            assert_eq!(q, p, "a refused free leaves the host's pointer");
+            let mut q = p;
+            refused(&mut i, "get into", &mut |i| i.get_fmu_state(Some(&mut q)));
         }
+        // A double free: the second is refused, the first state is gone from the registry.
+        let mut slot: fmi2FMUstate = null_mut();
+        i.get_fmu_state(Some(&mut slot)).unwrap();
+        let copy = slot;
+        i.free_fmu_state(Some(&mut slot)).unwrap();
+        assert!(slot.is_null());
+        let mut again = copy;
+        refused(&mut i, "double free", &mut |i| {
+            i.free_fmu_state(Some(&mut again))
+        });
+        refused(&mut i, "use after free", &mut |i| i.set_fmu_state(copy));
+        assert!(i.fmu_states.is_empty());
+        // A state of another instance of the same FMU is that instance's, not this one's.
+        let sink2 = Sink::default();
+        let mut other = initialised_cs(&sink2);
+        other.fmu_state_enabled = true;
+        let mut theirs: fmi2FMUstate = null_mut();
+        other.get_fmu_state(Some(&mut theirs)).unwrap();
+        refused(&mut i, "another instance's", &mut |i| {
+            i.set_fmu_state(theirs)
+        });
+        other.free_fmu_state(Some(&mut theirs)).unwrap();
+        assert_eq!(i.set_fmu_state(null_mut()), Err(ERROR));
+        drop(fake);
     }
 }

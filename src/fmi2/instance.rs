@@ -92,9 +92,14 @@ pub struct Instance<M: Model> {
     pub(super) time: f64,
     /// Whether modelDescription.xml declares canGetAndSetFMUstate for this interface.
     pub(super) fmu_state_enabled: bool,
+    /// Every FMU state this instance handed out and the host has not freed: the registry the
+    /// host's pointers are checked against (`fmu_state`), and their owner.
+    pub(super) fmu_states: Vec<Box<fmu_state::FmuState<M>>>,
     /// fmi2GetString results, valid until the next fmi2GetString on this instance.
     strings: Vec<CString>,
     index: VariableIndex,
+    /// fmi2SetReal's (variable, value) pairs, kept so that a call does not allocate.
+    real_writes: Vec<(&'static Variable, f64)>,
 }
 
 impl<M: Model> Instance<M> {
@@ -166,7 +171,9 @@ impl<M: Model> Instance<M> {
             stop_time: None,
             time: 0.0,
             strings: Vec::new(),
+            fmu_states: Vec::new(),
             index: VariableIndex::new(),
+            real_writes: Vec::new(),
             fmu_state_enabled: fmu_state::capability(interface, "canGetAndSetFMUstate"),
         }))
     }
@@ -432,7 +439,60 @@ impl<M: Model> Instance<M> {
         Ok(OK)
     }
 
-    fn set<T: Copy + std::fmt::Debug>(
+    /// The variables of one Set call paired with their values, every reference and access
+    /// checked before the model sees any of them: the call is refused whole or handed on whole.
+    fn resolve<T: Copy>(
+        &self,
+        f: Function,
+        kind: Kind,
+        vr: Option<&[u32]>,
+        values: Option<&[T]>,
+        pairs: &mut Vec<(&'static Variable, T)>,
+    ) -> Result<(), Status> {
+        self.check(f)?;
+        let vr = self.non_null(f, "vr[]", vr)?;
+        let values = self.non_null(f, "value[]", values)?;
+        pairs.clear();
+        for (&r, &value) in vr.iter().zip(values) {
+            let v = self.variable(f, kind, r)?;
+            state_machine::check_set(f, v, self.interface, self.state)
+                .map_err(|m| self.fail(&m))?;
+            pairs.push((v, value));
+        }
+        Ok(())
+    }
+
+    /// Hands one resolved Set call to the model and forwards its messages; an invalid value
+    /// is the caller's to correct: logged, and the instance keeps its state (module doc).
+    fn apply(&mut self, f: Function, result: Result<(), String>) -> Outcome {
+        self.forward_messages();
+        result.map_err(|m| self.fail(&format!("{f}: {m}")))?;
+        Ok(OK)
+    }
+
+    /// fmi2SetReal: all values of the call are applied together, or none.
+    pub fn set_real(&mut self, vr: Option<&[u32]>, values: Option<&[f64]>) -> Outcome {
+        let f = Function::SetReal;
+        // The buffer is kept between calls, so setting inputs every step does not allocate.
+        let mut pairs = std::mem::take(&mut self.real_writes);
+        let resolved = self.resolve(f, Kind::Real, vr, values, &mut pairs);
+        let result = resolved.map(|()| self.model.set_reals(&pairs));
+        self.real_writes = pairs;
+        self.apply(f, result?)
+    }
+
+    /// fmi2SetInteger (Integer and Enumeration variables): all values or none.
+    pub fn set_integer(&mut self, vr: Option<&[u32]>, values: Option<&[i32]>) -> Outcome {
+        let f = Function::SetInteger;
+        let mut pairs = Vec::new();
+        self.resolve(f, Kind::Integer, vr, values, &mut pairs)?;
+        let result = self.model.set_integers(&pairs);
+        self.apply(f, result)
+    }
+
+    /// Boolean and String calls: this model has no Booleans and one String, so the values are
+    /// checked whole and then written one by one.
+    fn set_each<T: Copy>(
         &mut self,
         f: Function,
         kind: Kind,
@@ -440,54 +500,17 @@ impl<M: Model> Instance<M> {
         values: Option<&[T]>,
         mut write: impl FnMut(&mut M, usize, T) -> Result<(), String>,
     ) -> Outcome {
-        self.check(f)?;
-        let vr = self.non_null(f, "vr[]", vr)?;
-        let values = self.non_null(f, "value[]", values)?;
-        let mut outcome = Ok(OK);
-        for (&r, &value) in vr.iter().zip(values) {
-            let v = match self.variable(f, kind, r) {
-                Ok(v) => v,
-                Err(s) => {
-                    outcome = Err(s);
-                    break;
-                }
-            };
-            if let Err(m) = state_machine::check_set(f, v, self.interface, self.state) {
-                outcome = Err(self.fail(&m));
-                break;
-            }
-            // An invalid value is the caller's to correct: log, keep the state (see module doc).
-            if let Err(m) = write(&mut self.model, v.slot, value) {
-                outcome = Err(self.fail(&format!("{f}: {m}")));
-                break;
-            }
-        }
-        // Values set before a failure stay set and may have re-tuned the controller.
-        self.forward_messages();
-        outcome
-    }
-
-    /// fmi2SetReal.
-    pub fn set_real(&mut self, vr: Option<&[u32]>, values: Option<&[f64]>) -> Outcome {
-        self.set(Function::SetReal, Kind::Real, vr, values, |m, slot, x| {
-            m.set_real(slot, x)
-        })
-    }
-
-    /// fmi2SetInteger (Integer and Enumeration variables).
-    pub fn set_integer(&mut self, vr: Option<&[u32]>, values: Option<&[i32]>) -> Outcome {
-        self.set(
-            Function::SetInteger,
-            Kind::Integer,
-            vr,
-            values,
-            |m, slot, x| m.set_integer(slot, x),
-        )
+        let mut pairs = Vec::new();
+        self.resolve(f, kind, vr, values, &mut pairs)?;
+        let result = pairs
+            .iter()
+            .try_for_each(|&(v, value)| write(&mut self.model, v.slot, value));
+        self.apply(f, result)
     }
 
     /// fmi2SetBoolean (any non-zero value is true).
     pub fn set_boolean(&mut self, vr: Option<&[u32]>, values: Option<&[fmi2Boolean]>) -> Outcome {
-        self.set(
+        self.set_each(
             Function::SetBoolean,
             Kind::Boolean,
             vr,
@@ -498,7 +521,7 @@ impl<M: Model> Instance<M> {
 
     /// fmi2SetString; entries are None for NULL pointers.
     pub fn set_string(&mut self, vr: Option<&[u32]>, values: Option<&[Option<&CStr>]>) -> Outcome {
-        self.set(
+        self.set_each(
             Function::SetString,
             Kind::String,
             vr,
@@ -825,7 +848,7 @@ impl<M: Model> Instance<M> {
             }
             *out = self
                 .model
-                .output_derivative(v.slot, k)
+                .output_derivative(v, k)
                 .map_err(|m| self.fail(&format!("{f}: {m}")))?;
         }
         Ok(OK)
@@ -953,26 +976,33 @@ pub(crate) mod tests {
         fn get_real(&mut self, slot: usize) -> f64 {
             self.reals[slot]
         }
-        fn set_real(&mut self, slot: usize, value: f64) -> Result<(), String> {
-            if slot == by_name("sprung_mass").unwrap().slot
-                && value.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
-            {
-                return Err(format!("sprung_mass must be > 0, got {value}"));
+        fn set_reals(&mut self, writes: &[(&'static Variable, f64)]) -> Result<(), String> {
+            // All or nothing, as the real model: check every value before writing any.
+            for &(v, value) in writes {
+                if v.name == "sprung_mass"
+                    && value.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
+                {
+                    return Err(format!("sprung_mass must be > 0, got {value}"));
+                }
             }
-            if self.initialized {
-                self.messages.push(format!("retuned slot {slot}"));
+            for &(v, value) in writes {
+                if self.initialized {
+                    self.messages.push(format!("retuned slot {}", v.slot));
+                }
+                self.reals[v.slot] = value;
             }
-            self.reals[slot] = value;
             Ok(())
         }
         fn get_integer(&mut self, slot: usize) -> i32 {
             self.integers[slot]
         }
-        fn set_integer(&mut self, slot: usize, value: i32) -> Result<(), String> {
-            if !(1..=3).contains(&value) {
+        fn set_integers(&mut self, writes: &[(&'static Variable, i32)]) -> Result<(), String> {
+            if let Some(&(_, value)) = writes.iter().find(|(_, x)| !(1..=3).contains(x)) {
                 return Err(format!("damper_mode {value} is not 1, 2 or 3"));
             }
-            self.integers[slot] = value;
+            for &(v, value) in writes {
+                self.integers[v.slot] = value;
+            }
             Ok(())
         }
         fn get_boolean(&mut self, _slot: usize) -> bool {
@@ -1046,7 +1076,11 @@ pub(crate) mod tests {
             self.input_derivative = value;
             Ok(())
         }
-        fn output_derivative(&mut self, _slot: usize, order: i32) -> Result<f64, String> {
+        fn output_derivative(
+            &mut self,
+            _var: &'static Variable,
+            order: i32,
+        ) -> Result<f64, String> {
             if order != 1 {
                 return Err(format!("order {order} not available"));
             }

@@ -4,19 +4,23 @@
 
 use super::comfort::{COMFORT_STATES, WeightingFilter, rms_from_energy, vdv_from_dose};
 use super::damper::{self, DamperMode, PreviewController};
-use super::halfcar::{Forces, HalfCar, MechState, RATE, RoadInput};
+use super::halfcar::{Corners, Forces, HalfCar, MechState, RATE, RoadInput};
 use super::params::{self, ControlParams, VehicleParams};
 use super::road::Road;
+use super::stiffness::{self, StepLimit};
 use super::{Model, solver};
-use crate::variables::{
-    Causality, Kind, N_INTEGERS, N_REALS, N_STATES, Start, VARIABLES, Variability, Variable, slot,
-};
+use crate::number::num;
+use crate::variables::{Kind, N_INTEGERS, N_REALS, N_STATES, Start, VARIABLES, Variable, slot};
 use nalgebra::SMatrix;
 use std::path::{Path, PathBuf};
 
 // Children, so they reach the model's private parts without widening its API.
 #[path = "linearize.rs"]
 mod linearize;
+#[path = "output_rates.rs"]
+mod output_rates;
+#[path = "set_values.rs"]
+mod set_values;
 #[path = "snapshot.rs"]
 pub mod snapshot;
 
@@ -80,10 +84,16 @@ const COMFORT: usize = 10;
 const WEIGHTED_ENERGY: usize = COMFORT + COMFORT_STATES - 2;
 /// Position of ∫a_w⁴dt in the state vector.
 const WEIGHTED_DOSE: usize = COMFORT + COMFORT_STATES - 1;
-/// Time offset of the finite difference in [`Model::output_derivative`], s: well below the
-/// 90 µs a wheel spends on one 1 mm road segment at 40 km/h, so it rarely straddles a kink,
-/// and large enough that round-off (≈ 1e-16·|y|/δ) stays below 1e-9 relative.
-const FD_STEP: f64 = 1e-6;
+/// Largest |body or wheel displacement| (m) a step may end with, beyond the road's own
+/// largest |height|: a linear car of any sensible tuning amplifies a road input a few times at
+/// resonance (the paper's car: 1.6×), so 1 m more than ten times the road is no longer
+/// motion but divergence.
+const DISPLACEMENT_MARGIN: f64 = 1.0;
+/// Factor on the road's largest |height| in the displacement bound (see above).
+const ROAD_AMPLIFICATION: f64 = 10.0;
+/// Largest |body pitch| (rad) a step may end with: the small-angle model has lost its meaning
+/// long before a car stands at 57°.
+const PITCH_BOUND: f64 = 1.0;
 
 /// Number of event indicators: (enter, leave) the rough road for the front wheel, the rear
 /// wheel and the preview point.
@@ -105,6 +115,11 @@ struct Plant {
     static_loads: [f64; 2],
     /// ISO 2631-1 Wk weighting of the body heave acceleration (fixed, no parameters).
     wk: WeightingFilter,
+    /// The substep the stepper may take for these parameters (set at initialisation and on
+    /// every re-tune by [`stiffness::step_limit`]).
+    limit: StepLimit,
+    /// Largest |displacement| (m) a step may end with ([`DISPLACEMENT_MARGIN`]).
+    displacement_bound: f64,
 }
 
 /// One evaluation of the right-hand side with the intermediate quantities the outputs need.
@@ -130,7 +145,63 @@ impl Plant {
             preview_speed: f64::NAN,
             static_loads: vehicle.static_tire_loads(),
             wk: WeightingFilter::wk(),
+            limit: StepLimit {
+                substep: control.internal_step,
+                stable: f64::INFINITY,
+                fastest: Default::default(),
+                source: "",
+            },
+            displacement_bound: DISPLACEMENT_MARGIN,
         }
+    }
+
+    /// Sets the road and the displacement bound that goes with it.
+    fn set_road(&mut self, road: Road) {
+        self.rough = road.rough_region();
+        let highest = road.heights().iter().fold(0.0, |m: f64, h| m.max(h.abs()));
+        self.displacement_bound = DISPLACEMENT_MARGIN + ROAD_AMPLIFICATION * highest;
+        self.road = road;
+    }
+
+    /// Err naming the first state of `x` that is not finite or lies beyond what the physics
+    /// allows: the post-step guard, applied to whatever the stepper returned.
+    fn check_physical(&self, x: &[f64; N_STATES]) -> Result<(), String> {
+        let name = |i: usize| {
+            VARIABLES
+                .iter()
+                .find(|v| v.kind == Kind::Real && v.slot == STATE_SLOTS[i])
+                .map_or("?", |v| v.name)
+        };
+        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+            return Err(format!(
+                "the solution diverged: {} = {}",
+                name(i),
+                num(x[i])
+            ));
+        }
+        let bound = self.displacement_bound;
+        for i in [0, 2, 3] {
+            if x[i].abs() > bound {
+                return Err(format!(
+                    "the solution diverges: {} = {} m is beyond the physical bound {} m \
+                     ({} m plus {}x the road's largest height)",
+                    name(i),
+                    num(x[i]),
+                    num(bound),
+                    num(DISPLACEMENT_MARGIN),
+                    num(ROAD_AMPLIFICATION)
+                ));
+            }
+        }
+        if x[1].abs() > PITCH_BOUND {
+            return Err(format!(
+                "the solution diverges or left the small-angle model: body_pitch = {} rad is \
+                 beyond {} rad",
+                num(x[1]),
+                num(PITCH_BOUND)
+            ));
+        }
+        Ok(())
     }
 
     fn set_params(&mut self, vehicle: VehicleParams, control: ControlParams) {
@@ -264,46 +335,53 @@ impl Plant {
         }
         let c = self.car.corners(&mech, &Forces::from(e.u), &e.road);
         let ca = damper::equivalent_damping(e.u, e.relative_velocity);
-        let pairs = [
-            (
-                slot::SUSPENSION_DEFLECTION_FRONT,
-                slot::SUSPENSION_DEFLECTION_REAR,
-                c.suspension_deflection,
-            ),
-            (
-                slot::TIRE_DEFLECTION_FRONT,
-                slot::TIRE_DEFLECTION_REAR,
-                c.tire_deflection,
-            ),
-            (slot::TIRE_FORCE_FRONT, slot::TIRE_FORCE_REAR, c.tire_force),
-            (
-                slot::TIRE_LOAD_FRONT,
-                slot::TIRE_LOAD_REAR,
-                [
-                    self.static_loads[0] + c.tire_force[0],
-                    self.static_loads[1] + c.tire_force[1],
-                ],
-            ),
-            (slot::ACTUATOR_FORCE_FRONT, slot::ACTUATOR_FORCE_REAR, e.u),
-            (
-                slot::EQUIVALENT_DAMPING_FRONT,
-                slot::EQUIVALENT_DAMPING_REAR,
-                ca,
-            ),
-            (
-                slot::ROAD_HEIGHT_FRONT,
-                slot::ROAD_HEIGHT_REAR,
-                e.road.height,
-            ),
+        let load = [
+            self.static_loads[0] + c.tire_force[0],
+            self.static_loads[1] + c.tire_force[1],
         ];
-        for (front, rear, v) in pairs {
-            out[front] = v[0];
-            out[rear] = v[1];
-        }
+        write_corners(out, &c, load, e.u, ca, e.road.height);
         out[slot::RMS_HEAVE_ACCELERATION] = rms_from_energy(x[ENERGY], elapsed);
         out[slot::WEIGHTED_HEAVE_ACCELERATION] = e.weighted;
         out[slot::WEIGHTED_RMS_HEAVE_ACCELERATION] = rms_from_energy(x[WEIGHTED_ENERGY], elapsed);
         out[slot::VIBRATION_DOSE_VALUE] = vdv_from_dose(x[WEIGHTED_DOSE]);
+    }
+}
+
+/// Writes the per-corner outputs [front, rear] into `out` by Real slot: deflections and tire
+/// force from `c`, then tire load, actuator force, equivalent damping and road height. The
+/// values and their time derivatives ([`Plant::output_rates`]) go through the same map.
+fn write_corners(
+    out: &mut [f64; N_REALS],
+    c: &Corners,
+    load: [f64; 2],
+    force: [f64; 2],
+    damping: [f64; 2],
+    road: [f64; 2],
+) {
+    let pairs = [
+        (
+            slot::SUSPENSION_DEFLECTION_FRONT,
+            slot::SUSPENSION_DEFLECTION_REAR,
+            c.suspension_deflection,
+        ),
+        (
+            slot::TIRE_DEFLECTION_FRONT,
+            slot::TIRE_DEFLECTION_REAR,
+            c.tire_deflection,
+        ),
+        (slot::TIRE_FORCE_FRONT, slot::TIRE_FORCE_REAR, c.tire_force),
+        (slot::TIRE_LOAD_FRONT, slot::TIRE_LOAD_REAR, load),
+        (slot::ACTUATOR_FORCE_FRONT, slot::ACTUATOR_FORCE_REAR, force),
+        (
+            slot::EQUIVALENT_DAMPING_FRONT,
+            slot::EQUIVALENT_DAMPING_REAR,
+            damping,
+        ),
+        (slot::ROAD_HEIGHT_FRONT, slot::ROAD_HEIGHT_REAR, road),
+    ];
+    for (front, rear, v) in pairs {
+        out[front] = v[0];
+        out[rear] = v[1];
     }
 }
 
@@ -384,7 +462,8 @@ fn format_gain(k: &SMatrix<f64, 2, 8>) -> String {
     format!("[[{}], [{}]]", row(0), row(1))
 }
 
-/// The Real variable stored at `slot`, if any.
+/// The Real variable stored at `slot`, if any: a scan, for messages and tools only; the
+/// value paths get their `&Variable` from the instance's index.
 fn real_variable(slot: usize) -> Option<&'static Variable> {
     VARIABLES
         .iter()
@@ -404,11 +483,30 @@ pub struct HalfCarModel {
     plant: Plant,
     /// d(vehicle_speed)/dt (m/s²) and d(pitch_moment)/dt (N·m/s) for the next step only.
     input_derivatives: [f64; 2],
+    /// vehicle_speed (m/s) and pitch_moment (N·m) the model continues from: the host's values
+    /// once set, the end of their extrapolation after a step with input derivatives. The Real
+    /// store keeps the host's values untouched.
+    inputs: [f64; 2],
     outputs_valid: bool,
     messages: Vec<String>,
 }
 
 impl HalfCarModel {
+    /// Writes one Real by its slot (tests and tools): [`Model::set_reals`] with one value.
+    pub fn set_real(&mut self, slot: usize, value: f64) -> Result<(), String> {
+        let var = real_variable(slot).ok_or_else(|| format!("no Real variable has slot {slot}"))?;
+        self.set_reals(&[(var, value)])
+    }
+
+    /// Writes one Integer by its slot (tests and tools): [`Model::set_integers`] with one value.
+    pub fn set_integer(&mut self, slot: usize, value: i32) -> Result<(), String> {
+        let var = VARIABLES
+            .iter()
+            .find(|v| matches!(v.kind, Kind::Integer | Kind::Enumeration) && v.slot == slot)
+            .ok_or_else(|| format!("no Integer variable has slot {slot}"))?;
+        self.set_integers(&[(var, value)])
+    }
+
     /// Ends initialisation with a road given directly instead of loaded from `road_table`
     /// (tests and tools). Validates and synthesises exactly as
     /// [`Model::exit_initialization`] does.
@@ -421,14 +519,21 @@ impl HalfCarModel {
         let car = HalfCar::new(vehicle);
         let controller = PreviewController::synthesize(&car.relative_model(), &control.weights)
             .map_err(|e| format!("cannot synthesise the self-tuning controller: {e}"))?;
+        let limit = stiffness::step_limit(&self.reals, Some(controller.closed_loop()))?;
         let message = format!("synthesised LQR, K = {}", format_gain(controller.gain()));
         let mut plant = Plant::new(vehicle, control, mode);
-        plant.rough = road.rough_region();
-        plant.road = road;
+        plant.set_road(road);
         plant.controller = Some(controller);
-        plant.ensure_preview(self.reals[slot::VEHICLE_SPEED]);
+        plant.limit = limit;
+        self.inputs = [
+            self.reals[slot::VEHICLE_SPEED],
+            self.reals[slot::PITCH_MOMENT],
+        ];
+        plant.ensure_preview(self.inputs[0]);
         self.plant = plant;
         self.messages.push(message);
+        self.messages
+            .extend(substep_message(&limit, control.internal_step));
         self.initialized = true;
         self.outputs_valid = false;
         Ok(())
@@ -476,10 +581,7 @@ impl HalfCarModel {
     fn refresh_outputs(&mut self) {
         if !self.outputs_valid {
             let x = self.state();
-            let (v, m) = (
-                self.reals[slot::VEHICLE_SPEED],
-                self.reals[slot::PITCH_MOMENT],
-            );
+            let [v, m] = self.inputs;
             let elapsed = self.time - self.start_time;
             // Only this position is evaluated: no block sums unless its windows need them.
             let front = self.plant.control.start_position + x[DISTANCE];
@@ -488,36 +590,21 @@ impl HalfCarModel {
             self.outputs_valid = true;
         }
     }
+}
 
-    /// A run-time change of a tunable Real parameter: validated as a whole parameter set
-    /// before anything is applied, then the car is rebuilt and the controller re-synthesised.
-    fn retune(&mut self, var: &Variable, value: f64) -> Result<(), String> {
-        let mut candidate = self.reals;
-        candidate[var.slot] = value;
-        let (vehicle, control) = params::from_reals(&candidate)?;
-        let car = HalfCar::new(vehicle);
-        let design_changed =
-            vehicle != self.plant.car.params || control.weights != self.plant.control.weights;
-        if design_changed {
-            let controller = PreviewController::synthesize(&car.relative_model(), &control.weights)
-                .map_err(|e| {
-                    format!(
-                        "{} = {value} {} rejected: the controller cannot be re-tuned: {e}",
-                        var.name, var.unit
-                    )
-                })?;
-            self.messages.push(format!(
-                "re-tuned LQR for {} = {value} {}, K = {}",
-                var.name,
-                var.unit,
-                format_gain(controller.gain())
-            ));
-            self.plant.controller = Some(controller);
-        }
-        self.reals = candidate;
-        self.plant.set_params(vehicle, control);
-        Ok(())
-    }
+/// The log line for a substep shorter than `internal_step`, if the stiffness check chose one.
+fn substep_message(limit: &StepLimit, internal_step: f64) -> Option<String> {
+    (limit.substep < internal_step).then(|| {
+        format!(
+            "internal_step = {} s is beyond the RK4 stability limit {} s of the {} (mode at {} \
+             1/s): substeps of {} s are used instead",
+            num(internal_step),
+            num(limit.stable),
+            limit.source,
+            num(limit.fastest.norm()),
+            num(limit.substep)
+        )
+    })
 }
 
 impl Model for HalfCarModel {
@@ -549,6 +636,7 @@ impl Model for HalfCarModel {
             initialized: false,
             plant: Plant::new(vehicle, control, mode),
             input_derivatives: [0.0; 2],
+            inputs: [reals[slot::VEHICLE_SPEED], reals[slot::PITCH_MOMENT]],
             outputs_valid: false,
             messages: Vec::new(),
         }
@@ -562,73 +650,16 @@ impl Model for HalfCarModel {
         self.reals.get(slot).copied().unwrap_or(f64::NAN)
     }
 
-    fn set_real(&mut self, slot: usize, value: f64) -> Result<(), String> {
-        let var = real_variable(slot).ok_or_else(|| format!("no Real variable has slot {slot}"))?;
-        if !value.is_finite() {
-            return Err(format!(
-                "{} = {value} is invalid: it must be finite",
-                var.name
-            ));
-        }
-        match var.causality {
-            Causality::Input => {
-                if slot == slot::VEHICLE_SPEED {
-                    params::check_speed(value)?;
-                }
-                self.reals[slot] = value;
-            }
-            Causality::Parameter if self.initialized => {
-                if var.variability != Variability::Tunable {
-                    return Err(format!(
-                        "{} is a fixed parameter: it cannot change after initialisation",
-                        var.name
-                    ));
-                }
-                self.retune(var, value)?;
-            }
-            Causality::Parameter => {
-                self.reals[slot] = value;
-                // Keep the pre-initialisation outputs consistent with the parameters while they
-                // are valid; full validation happens at exit_initialization.
-                if let Ok((vehicle, control)) = params::from_reals(&self.reals) {
-                    self.plant.set_params(vehicle, control);
-                }
-            }
-            // Start values of the states (initial="exact") may be set before initialisation ends.
-            _ if !self.initialized && STATE_SLOTS.contains(&slot) => self.reals[slot] = value,
-            _ => {
-                return Err(format!(
-                    "{} is computed by the model and cannot be set",
-                    var.name
-                ));
-            }
-        }
-        self.outputs_valid = false;
-        Ok(())
+    fn set_reals(&mut self, writes: &[(&'static Variable, f64)]) -> Result<(), String> {
+        set_values::set_reals(self, writes)
     }
 
     fn get_integer(&mut self, slot: usize) -> i32 {
         self.integers.get(slot).copied().unwrap_or(0)
     }
 
-    fn set_integer(&mut self, slot: usize, value: i32) -> Result<(), String> {
-        if slot != slot::DAMPER_MODE {
-            return Err(format!("no settable Integer variable has slot {slot}"));
-        }
-        let mode = DamperMode::from_value(value)?;
-        if self.initialized && mode != self.plant.mode {
-            let name = match mode {
-                DamperMode::Passive => "passive",
-                DamperMode::SemiActive => "semi_active",
-                DamperMode::SelfTuning => "self_tuning",
-            };
-            self.messages
-                .push(format!("damper_mode changed to {name} ({value})"));
-        }
-        self.integers[slot] = value;
-        self.plant.mode = mode;
-        self.outputs_valid = false;
-        Ok(())
+    fn set_integers(&mut self, writes: &[(&'static Variable, i32)]) -> Result<(), String> {
+        set_values::set_integers(self, writes)
     }
 
     fn get_boolean(&mut self, _slot: usize) -> bool {
@@ -693,10 +724,7 @@ impl Model for HalfCarModel {
 
     fn derivatives(&mut self, dx: &mut [f64]) {
         let x = self.state();
-        let (v, m) = (
-            self.reals[slot::VEHICLE_SPEED],
-            self.reals[slot::PITCH_MOMENT],
-        );
+        let [v, m] = self.inputs;
         self.plant.ensure_preview(v);
         let e = self.plant.evaluate(&x, v, m);
         for (d, &v) in dx.iter_mut().zip(e.dx.iter()) {
@@ -751,21 +779,22 @@ impl Model for HalfCarModel {
             ));
         }
         let t0 = self.time;
-        let (v0, m0) = (
-            self.reals[slot::VEHICLE_SPEED],
-            self.reals[slot::PITCH_MOMENT],
-        );
+        let [v0, m0] = self.inputs;
         let [dv, dm] = self.input_derivatives;
         let (v_end, m_end) = (v0 + dv * h, m0 + dm * h);
         // The speed is linear over the step, so checking its end suffices.
         if !(v_end.is_finite() && v_end >= 0.0) {
             return Err(format!(
-                "vehicle_speed would reach {v_end} m/s at t = {} s with d(vehicle_speed)/dt = {dv} m/s2: it must stay >= 0",
-                t0 + h
+                "vehicle_speed would reach {} m/s at t = {} s with d(vehicle_speed)/dt = {} \
+                 m/s2: it must stay >= 0",
+                num(v_end),
+                num(t0 + h),
+                num(dv)
             ));
         }
         let x0 = self.state();
-        let max_step = self.plant.control.internal_step;
+        // The stiffness check's choice: internal_step, or shorter where RK4 needs it.
+        let max_step = self.plant.limit.substep;
         // A ramping speed is prepared per substep (StepSystem::begin_substep).
         if dv == 0.0 {
             self.plant.ensure_preview(v0);
@@ -777,13 +806,17 @@ impl Model for HalfCarModel {
             rates: [dv, dm],
         };
         let x = solver::integrate(&mut system, t0, &x0, h, max_step)?;
+        // The guard no stepper bypasses: nothing is committed unless the result is physical.
+        self.plant
+            .check_physical(&x)
+            .map_err(|e| format!("{e} at t = {} s", num(t0 + h)))?;
         for (i, &s) in STATE_SLOTS.iter().enumerate() {
             self.reals[s] = x[i];
         }
         self.time = t0 + h;
-        // The inputs the model saw at t + h; FMI applies input derivatives to one step only.
-        self.reals[slot::VEHICLE_SPEED] = v_end;
-        self.reals[slot::PITCH_MOMENT] = m_end;
+        // The model continues from the inputs it saw at t + h; the host's values stay as the
+        // host set them. FMI applies input derivatives to one step only.
+        self.inputs = [v_end, m_end];
         self.input_derivatives = [0.0; 2];
         self.outputs_valid = false;
         Ok(())
@@ -814,48 +847,8 @@ impl Model for HalfCarModel {
         Ok(())
     }
 
-    fn output_derivative(&mut self, slot: usize, order: i32) -> Result<f64, String> {
-        let var = real_variable(slot).ok_or_else(|| format!("no Real variable has slot {slot}"))?;
-        if order != 1 {
-            return Err(format!(
-                "derivative of order {order} of {}: only order 1 is available",
-                var.name
-            ));
-        }
-        if !matches!(var.causality, Causality::Output | Causality::Local) {
-            return Err(format!("{} is not an output", var.name));
-        }
-        let x = self.state();
-        let (v, m) = (
-            self.reals[slot::VEHICLE_SPEED],
-            self.reals[slot::PITCH_MOMENT],
-        );
-        let [dv, dm] = self.input_derivatives;
-        self.plant.ensure_preview(v);
-        let dx = self.plant.evaluate(&x, v, m).dx;
-        if let Some(i) = STATE_SLOTS.iter().position(|&s| s == slot) {
-            // A state's derivative is exact.
-            return Ok(dx[i]);
-        }
-        // Other outputs: a central difference in time along the trajectory (x ± δ·ẋ, t ± δ).
-        // Their exact derivatives would need the road's curvature and the controller's
-        // sensitivity; O(δ²) is far below what a host extrapolating over a step needs.
-        let elapsed = self.time - self.start_time;
-        let at = |plant: &Plant, k: f64| {
-            let xk: [f64; N_STATES] = std::array::from_fn(|i| x[i] + k * FD_STEP * dx[i]);
-            let mut out = [0.0; N_REALS];
-            let t = elapsed + k * FD_STEP;
-            plant.outputs(&xk, t, v + k * FD_STEP * dv, m + k * FD_STEP * dm, &mut out);
-            out[slot]
-        };
-        // At the start time the running RMS is not defined before t_start: step forward instead.
-        // The preview kernel stays at the current speed: the speed moves by δ·dV at most.
-        let plant = &self.plant;
-        Ok(if elapsed >= FD_STEP {
-            (at(plant, 1.0) - at(plant, -1.0)) / (2.0 * FD_STEP)
-        } else {
-            (at(plant, 2.0) - at(plant, 1.0)) / FD_STEP
-        })
+    fn output_derivative(&mut self, var: &'static Variable, order: i32) -> Result<f64, String> {
+        output_rates::output_derivative(self, var, order)
     }
 
     fn drain_messages(&mut self, sink: &mut dyn FnMut(&str)) {
@@ -886,7 +879,7 @@ impl Model for HalfCarModel {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::variables::STATE_DERIVATIVES;
+    use crate::variables::{Causality, STATE_DERIVATIVES};
     use nalgebra::{SMatrix, SVector};
 
     const V: f64 = 40.0 / 3.6;
@@ -1179,6 +1172,119 @@ mod tests {
     }
 
     #[test]
+    fn one_set_call_is_one_change_whatever_the_order_of_its_values() {
+        // Issue 11, finding 1. Raising both damper bounds past the old damping_max works in
+        // either order, as one change.
+        let pair = [
+            (var(slot::DAMPING_MIN), 6000.0),
+            (var(slot::DAMPING_MAX), 8000.0),
+        ];
+        for writes in [[pair[0], pair[1]], [pair[1], pair[0]]] {
+            let mut m = model(DamperMode::SemiActive, Road::flat());
+            m.set_reals(&writes).unwrap();
+            assert_eq!(m.get_real(slot::DAMPING_MIN), 6000.0);
+            assert_eq!(m.get_real(slot::DAMPING_MAX), 8000.0);
+        }
+        // An invalid value anywhere in the call: nothing is applied, and the message names
+        // both the reason and what the host wrote.
+        let mut m = model(DamperMode::SelfTuning, Road::flat());
+        m.drain_messages(&mut |_| {});
+        let k0 = m.controller_gain().unwrap();
+        let err = m
+            .set_reals(&[
+                (var(slot::SPRUNG_MASS), 1500.0),
+                (var(slot::DAMPING_MIN), -5.0),
+            ])
+            .unwrap_err();
+        assert_eq!(
+            err,
+            "damping_min = -5 is invalid: it must be finite and >= 0 (this call set \
+             sprung_mass = 1500 kg, damping_min = -5 N.s/m; nothing was changed)"
+        );
+        assert_eq!(m.get_real(slot::SPRUNG_MASS), 1700.0);
+        assert_eq!(m.controller_gain().unwrap(), k0);
+        m.drain_messages(&mut |s| panic!("nothing was re-tuned, yet: {s}"));
+        // Ten vehicle parameters in one call: one synthesis, one log line, and the gain of the
+        // new car designed here independently.
+        let vehicle = VehicleParams {
+            sprung_mass: 1500.0,
+            pitch_inertia: 2500.0,
+            unsprung_mass_front: 90.0,
+            unsprung_mass_rear: 70.0,
+            spring_stiffness_front: 32000.0,
+            spring_stiffness_rear: 21000.0,
+            damping_front: 800.0,
+            damping_rear: 700.0,
+            tire_stiffness_front: 210000.0,
+            tire_stiffness_rear: 190000.0,
+            ..VehicleParams::default()
+        };
+        let writes = [
+            (slot::SPRUNG_MASS, vehicle.sprung_mass),
+            (slot::PITCH_INERTIA, vehicle.pitch_inertia),
+            (slot::UNSPRUNG_MASS_FRONT, vehicle.unsprung_mass_front),
+            (slot::UNSPRUNG_MASS_REAR, vehicle.unsprung_mass_rear),
+            (slot::SPRING_STIFFNESS_FRONT, vehicle.spring_stiffness_front),
+            (slot::SPRING_STIFFNESS_REAR, vehicle.spring_stiffness_rear),
+            (slot::DAMPING_FRONT, vehicle.damping_front),
+            (slot::DAMPING_REAR, vehicle.damping_rear),
+            (slot::TIRE_STIFFNESS_FRONT, vehicle.tire_stiffness_front),
+            (slot::TIRE_STIFFNESS_REAR, vehicle.tire_stiffness_rear),
+        ]
+        .map(|(s, x)| (var(s), x));
+        m.set_reals(&writes).unwrap();
+        let mut log = Vec::new();
+        m.drain_messages(&mut |s| log.push(s.to_string()));
+        assert_eq!(log.len(), 1, "{log:?}");
+        assert!(
+            log[0].starts_with(
+                "re-tuned LQR for sprung_mass = 1500 kg, pitch_inertia = 2500 kg.m2, \
+                 unsprung_mass_front = 90 kg"
+            ) && log[0].contains(" and 4 more, K = [["),
+            "{}",
+            log[0]
+        );
+        let expect = PreviewController::synthesize(
+            &HalfCar::new(vehicle).relative_model(),
+            &Default::default(),
+        )
+        .unwrap();
+        assert_eq!(m.controller_gain().unwrap(), *expect.gain());
+    }
+
+    #[test]
+    fn declared_bounds_of_the_variable_table_are_enforced() {
+        // Every Real parameter with a declared max refuses a value above it, by the table's
+        // own number: at the end of initialisation, and (tunable ones) on a re-tune.
+        let mut checked = 0;
+        for v in VARIABLES
+            .iter()
+            .filter(|v| v.causality == Causality::Parameter)
+        {
+            let Some(max) = v.max else { continue };
+            let above = max * 2.0 + 1.0;
+            let mut m = HalfCarModel::new(None);
+            m.set_reals(&[(v, above)]).unwrap();
+            let err = m.exit_initialization_with_road(Road::flat()).unwrap_err();
+            let max_text = format!("{} {}", num(max), v.unit);
+            assert!(
+                err.starts_with(v.name) && err.contains(&max_text),
+                "{}: {err}",
+                v.name
+            );
+            if v.variability == crate::variables::Variability::Tunable {
+                let mut m = model(DamperMode::Passive, Road::flat());
+                let before = m.get_real(v.slot);
+                let err = m.set_reals(&[(v, above)]).unwrap_err();
+                assert!(err.contains("its declared max"), "{}: {err}", v.name);
+                assert_eq!(m.get_real(v.slot), before);
+            }
+            checked += 1;
+        }
+        assert!(checked >= 1);
+    }
+
+    #[test]
     fn changing_the_car_after_initialisation_retunes_the_controller() {
         let mut m = model(DamperMode::SelfTuning, Road::paper_bump());
         m.drain_messages(&mut |_| {});
@@ -1213,7 +1319,7 @@ mod tests {
         let mut n = 0;
         m.drain_messages(&mut |s| {
             assert!(
-                s.starts_with("re-tuned LQR for weight_actuator_force = 0.0000001 1/N2"),
+                s.starts_with("re-tuned LQR for weight_actuator_force = 1e-7 1/N2"),
                 "{s}"
             );
             n += 1
@@ -1374,6 +1480,11 @@ mod tests {
         assert!(n.iter().all(|&v| v > 0.0));
     }
 
+    /// The Real variable of `slot`, as the glue hands it to the model.
+    fn var(slot: usize) -> &'static Variable {
+        real_variable(slot).unwrap()
+    }
+
     #[test]
     fn output_derivatives() {
         let mut m = model(DamperMode::SelfTuning, Road::paper_bump());
@@ -1381,17 +1492,24 @@ mod tests {
         m.set_states(&[0.01, 0.002, 0.003, -0.001, 0.2, -0.1, 0.5, 0.0, 1.1505, 0.0]);
         m.set_time(0.2);
         // States: exact, their derivative variables.
-        assert_eq!(m.output_derivative(slot::BODY_HEAVE, 1).unwrap(), 0.2);
+        assert_eq!(m.output_derivative(var(slot::BODY_HEAVE), 1).unwrap(), 0.2);
         let acc = m.get_real(slot::BODY_HEAVE_ACCELERATION);
         assert_eq!(
-            m.output_derivative(slot::BODY_HEAVE_VELOCITY, 1).unwrap(),
+            m.output_derivative(var(slot::BODY_HEAVE_VELOCITY), 1)
+                .unwrap(),
             acc
         );
-        assert_eq!(m.output_derivative(slot::DISTANCE_TRAVELLED, 1).unwrap(), V);
+        assert_eq!(
+            m.output_derivative(var(slot::DISTANCE_TRAVELLED), 1)
+                .unwrap(),
+            V
+        );
         // d(zr1)/dt = V·y′(x1): the segment's slope is the sine's slope at its midpoint
         // within h²·|y‴|/24 ≈ 1e-6 relative; the central difference is exact on a line.
         let slope = 0.1 * std::f64::consts::PI / 0.6 * (std::f64::consts::PI * 0.1505 / 0.6).cos();
-        let d = m.output_derivative(slot::ROAD_HEIGHT_FRONT, 1).unwrap();
+        let d = m
+            .output_derivative(var(slot::ROAD_HEIGHT_FRONT), 1)
+            .unwrap();
         assert!(
             (d - V * slope).abs() < 1e-5 * V * slope,
             "{d} vs {}",
@@ -1400,11 +1518,61 @@ mod tests {
         // Suspension deflection is linear in the state: its derivative is ḋ1 = ż + L1θ̇ − żu1,
         // up to the central difference's round-off ≈ 1e-16·0.01/1e-6 m/s.
         let d = m
-            .output_derivative(slot::SUSPENSION_DEFLECTION_FRONT, 1)
+            .output_derivative(var(slot::SUSPENSION_DEFLECTION_FRONT), 1)
             .unwrap();
         assert!((d - (0.2 - 1.6 * 0.1 - 0.5)).abs() < 1e-8, "{d}");
-        assert!(m.output_derivative(slot::BODY_HEAVE, 2).is_err());
-        assert!(m.output_derivative(slot::SPRUNG_MASS, 1).is_err());
+        assert!(m.output_derivative(var(slot::BODY_HEAVE), 2).is_err());
+        assert!(m.output_derivative(var(slot::SPRUNG_MASS), 1).is_err());
+    }
+
+    #[test]
+    fn road_height_rates_are_exact_over_the_bump_at_40_kmh() {
+        // Issue 11, finding 4: d(road_height_front)/dt against the analytic slope of
+        // y(x) = 0.1·sin(π(x − 1)/0.6) on [1, 1.6] m (0 elsewhere) times V, at 5,400 positions
+        // across the bump and at ±5 µm around both edges, where the slope jumps by 0.52 m/m
+        // (5.8 m/s at 40 km/h). The table is the sine sampled every h = 1 mm, so its segment
+        // slope is y′ at some point of the segment: it differs from y′(x) by at most
+        // h·max|y″| = 1e-3·0.1·(π/0.6)² = 2.74e-3 m/m, i.e. 0.031 m/s at V = 11.1 m/s.
+        let mut m = model(DamperMode::Passive, Road::paper_bump());
+        let slope = |x: f64| {
+            use std::f64::consts::PI;
+            if (1.0..=1.6).contains(&x) {
+                0.1 * PI / 0.6 * (PI * (x - 1.0) / 0.6).cos()
+            } else {
+                0.0
+            }
+        };
+        let tolerance = V * 1e-3 * 0.1 * (std::f64::consts::PI / 0.6).powi(2);
+        let mut positions: Vec<f64> = (0..5400).map(|k| 0.99 + 0.62 * k as f64 / 5400.0).collect();
+        positions.extend([1.0 - 5e-6, 1.0 + 5e-6, 1.6 - 5e-6, 1.6 + 5e-6]);
+        let mut worst: f64 = 0.0;
+        let mut x = [0.0; N_STATES];
+        for &p in &positions {
+            x[DISTANCE] = p;
+            m.set_states(&x);
+            let d = m
+                .output_derivative(var(slot::ROAD_HEIGHT_FRONT), 1)
+                .unwrap();
+            let error = (d - V * slope(p)).abs();
+            assert!(error <= tolerance, "at x = {p} m: {d} vs {}", V * slope(p));
+            worst = worst.max(error);
+        }
+        eprintln!("d(road_height_front)/dt: worst error {worst:e} m/s, tolerance {tolerance:e}");
+        // The tire force's rate from the same segment slope, by hand from DESIGN §3.1 at rest:
+        // Ft = kt·zr + ct·żr, z̈u1 = Ft/mu1, so dFt/dt = kt·żr − ct·z̈u1 (z̈r = 0 on a segment).
+        let road = Road::paper_bump();
+        let (xs, ys) = (road.distances(), road.heights());
+        x[DISTANCE] = 1.2345;
+        m.set_states(&x);
+        let j = xs.iter().position(|&d| d > 1.2345).unwrap() - 1;
+        let chord = (ys[j + 1] - ys[j]) / (xs[j + 1] - xs[j]);
+        let zr = ys[j] + chord * (1.2345 - xs[j]);
+        let (kt, ct, mu) = (200000.0, 125.0, 100.0);
+        let force = kt * zr + ct * V * chord;
+        let expect = kt * V * chord - ct * force / mu;
+        let d = m.output_derivative(var(slot::TIRE_FORCE_FRONT), 1).unwrap();
+        // Round-off of a handful of products of size 2e5·V·0.5: ≈ 1e-10 relative.
+        assert!((d - expect).abs() < 1e-9 * expect.abs(), "{d} vs {expect}");
     }
 
     #[test]
@@ -1416,8 +1584,10 @@ mod tests {
         // s = V0·h + dV·h²/2 exactly: RK4 integrates a linear rate without error.
         let s1 = m.get_real(slot::DISTANCE_TRAVELLED);
         assert!((s1 - (0.1 + 1e-4)).abs() < 1e-15, "{s1}");
-        assert!((m.get_real(slot::VEHICLE_SPEED) - 10.02).abs() < 1e-14);
-        // Cleared: the next step holds the speed.
+        // The host's input is left exactly as set (issue 11, finding 3); the model continues
+        // from the extrapolated 10.02 m/s.
+        assert_eq!(m.get_real(slot::VEHICLE_SPEED), 10.0);
+        // Cleared: the next step holds the speed it reached.
         m.do_step(0.01).unwrap();
         let s2 = m.get_real(slot::DISTANCE_TRAVELLED);
         assert!((s2 - s1 - 0.1002).abs() < 1e-14, "{}", s2 - s1);
@@ -1438,6 +1608,93 @@ mod tests {
         let err = m.do_step(1e-3).unwrap_err();
         assert!(err.starts_with("state became non-finite at t = "), "{err}");
         assert_eq!(m.time(), 0.0);
+    }
+
+    /// A run of 1 ms steps at `internal_step` = 1e-3 s with the front wheel's parameters
+    /// set (before initialisation): the number of steps that returned Ok, and how it ended.
+    fn stiff_run(setup: &[(usize, f64)], steps: usize) -> (usize, Result<(), String>, f64) {
+        let mut m = HalfCarModel::new(None);
+        m.set_integer(slot::DAMPER_MODE, DamperMode::Passive as i32)
+            .unwrap();
+        m.set_real(slot::INTERNAL_STEP, 1e-3).unwrap();
+        for &(s, v) in setup {
+            m.set_real(s, v).unwrap();
+        }
+        if let Err(e) = m.exit_initialization_with_road(Road::paper_bump()) {
+            return (0, Err(e), 0.0);
+        }
+        let mut peak: f64 = 0.0;
+        for k in 0..steps {
+            if let Err(e) = m.do_step(1e-3) {
+                return (k, Err(e), peak);
+            }
+            peak = peak.max(m.get_real(slot::WHEEL_DISPLACEMENT_FRONT).abs());
+        }
+        (steps, Ok(()), peak)
+    }
+
+    #[test]
+    fn a_stiff_wheel_gets_stable_substeps_instead_of_a_diverging_run() {
+        // Issue 11, finding 2, with the bounds of today's interface: a 0.01 kg wheel on the
+        // default 200 kN/m tire. Its fastest mode (≈ −587,500 1/s with the semi-active damper
+        // at damping_max, overdamped) needs RK4 substeps ≤ 4.7e-6 s; at internal_step = 1e-3 s
+        // the old code diverged as soon as the wheel met the bump (t = 0.09 s).
+        let (ok, end, peak) = stiff_run(&[(slot::UNSPRUNG_MASS_FRONT, 0.01)], 200);
+        assert_eq!((ok, &end), (200, &Ok(())), "peak |zu1| {peak}");
+        // Over the 0.1 m bump a wheel this light follows the road: |zu1| ≤ 0.1 m plus the
+        // 1e-3 of it the suspension's pull adds (ks/kt = 0.15 times the body's motion).
+        assert!(peak < 0.12, "peak |zu1| = {peak} m");
+        // And the choice is logged once, with its reason.
+        let mut m = HalfCarModel::new(None);
+        m.set_real(slot::INTERNAL_STEP, 1e-3).unwrap();
+        m.set_real(slot::UNSPRUNG_MASS_FRONT, 0.01).unwrap();
+        m.exit_initialization_with_road(Road::flat()).unwrap();
+        let mut log = Vec::new();
+        m.drain_messages(&mut |s| log.push(s.to_string()));
+        assert!(
+            log.iter().any(|l| l.starts_with("internal_step = 0.001 s is beyond the RK4 stability limit")),
+            "{log:?}"
+        );
+    }
+
+    #[test]
+    fn a_car_too_stiff_for_any_substep_is_refused_at_initialisation_and_on_retune() {
+        let (_, end, _) = stiff_run(&[(slot::UNSPRUNG_MASS_FRONT, 1e-7)], 1);
+        let err = end.unwrap_err();
+        assert!(
+            err.contains("too stiff") && err.contains("unsprung_mass_front = 1e-7 kg makes it so"),
+            "{err}"
+        );
+        // On a re-tune: refused, nothing applied, the run goes on.
+        let mut m = model(DamperMode::Passive, Road::paper_bump());
+        let err = m.set_real(slot::UNSPRUNG_MASS_REAR, 1e-7).unwrap_err();
+        assert!(
+            err.contains("unsprung_mass_rear = 1e-7 kg makes it so"),
+            "{err}"
+        );
+        assert!(
+            err.ends_with("(this call set unsprung_mass_rear = 1e-7 kg; nothing was changed)"),
+            "{err}"
+        );
+        assert_eq!(m.get_real(slot::UNSPRUNG_MASS_REAR), 80.0);
+        m.do_step(1e-3).unwrap();
+    }
+
+    #[test]
+    fn a_diverging_state_is_an_error_whatever_the_stepper() {
+        // A state no physical run reaches, finite: the post-step guard refuses the step.
+        let mut m = model(DamperMode::Passive, Road::paper_bump());
+        m.set_states(&[0.0, 0.0, 50.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let err = m.do_step(1e-3).unwrap_err();
+        assert!(
+            err.starts_with("the solution diverges: wheel_displacement_front = ")
+                && err.contains("beyond the physical bound 2 m"),
+            "{err}"
+        );
+        assert_eq!(m.time(), 0.0);
+        let mut m = model(DamperMode::Passive, Road::flat());
+        m.set_states(&[0.0, 1.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        assert!(m.do_step(1e-3).unwrap_err().contains("body_pitch = "));
     }
 
     #[test]

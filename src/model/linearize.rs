@@ -46,7 +46,7 @@ pub(super) fn directional_derivative(
         }
     }
     let x = m.state();
-    let inputs = [m.reals[slot::VEHICLE_SPEED], m.reals[slot::PITCH_MOMENT]];
+    let inputs = m.inputs;
     let mut nominal = [0.0; N_STATES];
     m.nominals(&mut nominal);
     let (mut dx, mut du) = ([0.0; N_STATES], [0.0; 2]);

@@ -8,9 +8,11 @@ pub mod halfcar;
 pub mod params;
 pub mod road;
 pub mod solver;
+pub mod stiffness;
 
 pub use car_model::HalfCarModel;
 
+use crate::variables::Variable;
 use std::path::PathBuf;
 
 /// What a host-facing wrapper needs from a model. Values are addressed by their slot in the
@@ -28,12 +30,13 @@ pub trait Model: Clone + Send + 'static {
 
     /// Reads a Real; outputs are brought up to date first.
     fn get_real(&mut self, slot: usize) -> f64;
-    /// Writes a Real parameter or input; Err names what is wrong with the value.
-    fn set_real(&mut self, slot: usize, value: f64) -> Result<(), String>;
+    /// Writes the Real parameters, inputs or state start values of one fmi2SetReal call as
+    /// one change: all of them or, with Err naming what is wrong, none.
+    fn set_reals(&mut self, writes: &[(&'static Variable, f64)]) -> Result<(), String>;
     /// Reads an Integer or Enumeration.
     fn get_integer(&mut self, slot: usize) -> i32;
-    /// Writes an Integer or Enumeration parameter.
-    fn set_integer(&mut self, slot: usize, value: i32) -> Result<(), String>;
+    /// Writes the Integer or Enumeration parameters of one fmi2SetInteger call: all or none.
+    fn set_integers(&mut self, writes: &[(&'static Variable, i32)]) -> Result<(), String>;
     /// Reads a Boolean.
     fn get_boolean(&mut self, slot: usize) -> bool;
     /// Writes a Boolean parameter.
@@ -64,12 +67,16 @@ pub trait Model: Clone + Send + 'static {
     /// Writes positive nominal magnitudes of the states.
     fn nominals(&self, nominal: &mut [f64]);
 
-    /// Integrates from the current time to time + h (Co-Simulation).
+    /// Integrates from the current time to time + h (Co-Simulation). Err, and the state left
+    /// as it was, when the step fails or its result is not finite or beyond what the physics
+    /// allows: a diverging step never succeeds, whatever the stepper.
     fn do_step(&mut self, h: f64) -> Result<(), String>;
-    /// Sets the `order`-th time derivative of a Real input, held over the next step.
+    /// Sets the `order`-th time derivative of a Real input, used over the next step only;
+    /// the input's value as the host set it is never changed by the model.
     fn set_input_derivative(&mut self, slot: usize, order: i32, value: f64) -> Result<(), String>;
-    /// The `order`-th time derivative of a Real output at the current time.
-    fn output_derivative(&mut self, slot: usize, order: i32) -> Result<f64, String>;
+    /// The `order`-th time derivative of a Real output at the current time, computed exactly
+    /// from the model's equations.
+    fn output_derivative(&mut self, var: &'static Variable, order: i32) -> Result<f64, String>;
 
     /// Hands over informational messages (re-tuning, mode changes) produced since the last call.
     fn drain_messages(&mut self, sink: &mut dyn FnMut(&str));

@@ -1,7 +1,8 @@
 //! Vehicle (paper Table 1), controller and road parameters, with validation.
 
 use super::damper::LqrWeights;
-use crate::variables::{N_REALS, slot};
+use crate::number::num;
+use crate::variables::{Causality, Kind, N_REALS, VARIABLES, Variable, slot};
 
 /// The half-car's mechanical data (SI units; defaults are the paper's Table 1).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -113,7 +114,8 @@ pub fn check_positive(name: &str, value: f64) -> Result<(), String> {
         Ok(())
     } else {
         Err(format!(
-            "{name} = {value} is invalid: it must be finite and > 0"
+            "{name} = {} is invalid: it must be finite and > 0",
+            num(value)
         ))
     }
 }
@@ -124,7 +126,8 @@ pub fn check_non_negative(name: &str, value: f64) -> Result<(), String> {
         Ok(())
     } else {
         Err(format!(
-            "{name} = {value} is invalid: it must be finite and >= 0"
+            "{name} = {} is invalid: it must be finite and >= 0",
+            num(value)
         ))
     }
 }
@@ -162,10 +165,12 @@ impl Default for ControlParams {
     }
 }
 
-/// Shortest allowed internal CS step, s.
-pub const MIN_INTERNAL_STEP: f64 = 1e-6;
-/// Longest allowed internal CS step, s.
-pub const MAX_INTERNAL_STEP: f64 = 1e-3;
+/// The declared (min, max) of `internal_step`, s: the variable table is their one source.
+pub fn internal_step_range() -> (f64, f64) {
+    let v = crate::variables::by_name("internal_step");
+    let bound = |b: Option<f64>| b.expect("internal_step declares min and max");
+    v.map_or((f64::NAN, f64::NAN), |v| (bound(v.min), bound(v.max)))
+}
 
 impl ControlParams {
     /// Checks every setting; Err names the parameter and its value.
@@ -176,12 +181,13 @@ impl ControlParams {
         check_positive("actuator_force_limit", self.actuator_force_limit)?;
         // Below 1 µs a DoStep is millions of substeps (a host could hang itself); above 1 ms RK4
         // nears its stability limit on the 100 Hz Wk poles and the wheel-hop mode.
-        if !(self.internal_step.is_finite()
-            && (MIN_INTERNAL_STEP..=MAX_INTERNAL_STEP).contains(&self.internal_step))
-        {
+        let (shortest, longest) = internal_step_range();
+        if !(self.internal_step.is_finite() && (shortest..=longest).contains(&self.internal_step)) {
             return Err(format!(
-                "internal_step = {:e} s is invalid: it must be between {MIN_INTERNAL_STEP:e} and {MAX_INTERNAL_STEP:e} s",
-                self.internal_step
+                "internal_step = {} s is invalid: it must be between {} and {} s",
+                num(self.internal_step),
+                num(shortest),
+                num(longest)
             ));
         }
         check_finite("start_position", self.start_position)?;
@@ -189,7 +195,8 @@ impl ControlParams {
         if !(self.damping_max.is_finite() && self.damping_max >= self.damping_min) {
             return Err(format!(
                 "damping_max = {} is invalid: it must be finite and >= damping_min = {}",
-                self.damping_max, self.damping_min
+                num(self.damping_max),
+                num(self.damping_min)
             ));
         }
         Ok(())
@@ -232,7 +239,43 @@ pub fn from_reals(reals: &[f64; N_REALS]) -> Result<(VehicleParams, ControlParam
     };
     vehicle.validate()?;
     control.validate()?;
+    for v in VARIABLES.iter() {
+        if v.kind == Kind::Real && v.causality == Causality::Parameter {
+            check_declared_range(v, reals[v.slot])?;
+        }
+    }
     Ok((vehicle, control))
+}
+
+/// Err unless `value` lies within the `min` and `max` that modelDescription.xml declares for
+/// `var` (the variable table is the one source of these bounds).
+pub fn check_declared_range(var: &Variable, value: f64) -> Result<(), String> {
+    let unit = if var.unit.is_empty() { "" } else { " " };
+    if let Some(max) = var.max
+        && value > max
+    {
+        return Err(format!(
+            "{} = {}{unit}{} is invalid: it must be <= {}{unit}{} (its declared max)",
+            var.name,
+            num(value),
+            var.unit,
+            num(max),
+            var.unit
+        ));
+    }
+    if let Some(min) = var.min
+        && value < min
+    {
+        return Err(format!(
+            "{} = {}{unit}{} is invalid: it must be >= {}{unit}{} (its declared min)",
+            var.name,
+            num(value),
+            var.unit,
+            num(min),
+            var.unit
+        ));
+    }
+    Ok(())
 }
 
 /// Err unless `value` is finite.
@@ -240,7 +283,10 @@ pub fn check_finite(name: &str, value: f64) -> Result<(), String> {
     if value.is_finite() {
         Ok(())
     } else {
-        Err(format!("{name} = {value} is invalid: it must be finite"))
+        Err(format!(
+            "{name} = {} is invalid: it must be finite",
+            num(value)
+        ))
     }
 }
 
@@ -250,25 +296,28 @@ pub fn check_speed(value: f64) -> Result<(), String> {
         Ok(())
     } else {
         Err(format!(
-            "vehicle_speed = {value} m/s is invalid: it must be finite and >= 0 (the model drives forward only)"
+            "vehicle_speed = {} m/s is invalid: it must be finite and >= 0 (the model drives \
+             forward only)",
+            num(value)
         ))
     }
+}
+
+/// The Real store at every variable's start value (tests).
+#[cfg(test)]
+pub(crate) fn start_reals() -> [f64; N_REALS] {
+    let mut r = [0.0; N_REALS];
+    for v in VARIABLES.iter() {
+        if let crate::variables::Start::Real(x) = v.start {
+            r[v.slot] = x;
+        }
+    }
+    r
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::variables::{Start, VARIABLES};
-
-    fn start_reals() -> [f64; N_REALS] {
-        let mut r = [0.0; N_REALS];
-        for v in VARIABLES.iter() {
-            if let Start::Real(x) = v.start {
-                r[v.slot] = x;
-            }
-        }
-        r
-    }
 
     #[test]
     fn start_values_are_the_documented_defaults() {
@@ -287,14 +336,30 @@ mod tests {
             (slot::ACTUATOR_FORCE_LIMIT, 0.0, "actuator_force_limit = 0"),
             (slot::DAMPING_MIN, -10.0, "damping_min = -10"),
             (slot::DAMPING_MAX, 100.0, "damping_max = 100"),
-            (slot::INTERNAL_STEP, 0.0, "internal_step = 0e0"),
-            (slot::INTERNAL_STEP, 1e-300, "internal_step = 1e-300"),
-            (slot::INTERNAL_STEP, 0.01, "internal_step = 1e-2"),
+            (slot::INTERNAL_STEP, 0.0, "internal_step = 0 s"),
+            (slot::INTERNAL_STEP, 1e-300, "internal_step = 1e-300 s"),
+            (slot::INTERNAL_STEP, 0.01, "internal_step = 0.01 s"),
+            // Display-formatted, these printed 300 digits (issue 11, finding 6).
+            (
+                slot::SPRUNG_MASS,
+                -1e-300,
+                "sprung_mass = -1e-300 is invalid",
+            ),
+            (
+                slot::DAMPING_REAR,
+                -1e-300,
+                "damping_rear = -1e-300 is invalid",
+            ),
+            (
+                slot::PREVIEW_DISTANCE,
+                -2.5e-200,
+                "preview_distance = -2.5e-200 is",
+            ),
             (slot::START_POSITION, f64::INFINITY, "start_position = inf"),
             (
                 slot::WEIGHT_ACTUATOR_FORCE,
                 -3e-8,
-                "weight_actuator_force = -0.00000003",
+                "weight_actuator_force = -3e-8 is invalid",
             ),
         ];
         for (s, value, expect) in cases {

@@ -190,6 +190,9 @@ pub(super) fn save(m: &HalfCarModel, out: &mut Vec<u8>) {
     for &d in &m.input_derivatives {
         put_f64(out, d);
     }
+    for &x in &m.inputs {
+        put_f64(out, x);
+    }
     put_i32(out, m.plant.mode as i32);
     if m.initialized {
         // The road actually in use, not its file name: the file may change or vanish. The CSV
@@ -221,6 +224,12 @@ pub(super) fn restore(m: &mut HalfCarModel, bytes: &[u8]) -> Result<(), String> 
     let start_time = r.f64("start time")?;
     let initialized = r.bool("the initialised flag")?;
     let input_derivatives = [r.f64("d(vehicle_speed)/dt")?, r.f64("d(pitch_moment)/dt")?];
+    let inputs = [
+        r.f64("the speed the model continues from")?,
+        r.f64("the pitch moment the model continues from")?,
+    ];
+    params::check_speed(inputs[0])?;
+    params::check_finite("pitch_moment", inputs[1])?;
     let mode_value = r.i32("damper mode")?;
     let mode = DamperMode::from_value(mode_value)?;
     if integers.get(slot::DAMPER_MODE) != Some(&mode_value) {
@@ -260,6 +269,10 @@ pub(super) fn restore(m: &mut HalfCarModel, bytes: &[u8]) -> Result<(), String> 
     restored.time = time;
     restored.start_time = start_time;
     restored.input_derivatives = input_derivatives;
+    restored.inputs = inputs;
+    if initialized {
+        restored.plant.ensure_preview(inputs[0]);
+    }
     // The re-synthesis message would report a design change that did not happen.
     restored.messages.clear();
     restored.outputs_valid = false;

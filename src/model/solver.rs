@@ -1,5 +1,11 @@
 //! The Co-Simulation integrator (DESIGN §4): classical RK4 on a fixed grid of equal substeps.
 //! Everything is on fixed-size arrays, so a step never allocates.
+//!
+//! [`stable_substep`] states the method's stability limit; the model asks it (through
+//! `super::stiffness`) at initialisation and on every re-tune, so a stepper that replaces RK4
+//! only has to replace that function to keep the substep choice honest.
+
+use nalgebra::Complex;
 
 /// Number of equal substeps, no longer than `max_step`, that cover a step of `h` seconds.
 /// The 1e-9 slack keeps a step that is a whole multiple of `max_step` up to round-off (10 × 0.1 ms
@@ -9,6 +15,37 @@ pub fn substeps(h: f64, max_step: f64) -> usize {
     let n = (h / max_step - 1e-9).ceil();
     // `as` saturates, so an absurd ratio cannot wrap; at least one substep always.
     (n as usize).max(1)
+}
+
+/// |R(z)| of classical RK4, R(z) = 1 + z + z²/2 + z³/6 + z⁴/24: the growth of a mode
+/// ẋ = λx over one substep h with z = h·λ.
+pub fn amplification(z: Complex<f64>) -> f64 {
+    let one = Complex::new(1.0, 0.0);
+    (one + z * (one + z * (one / 2.0 + z * (one / 6.0 + z / 24.0)))).norm()
+}
+
+/// The longest substep (s) over which RK4 does not amplify the mode of eigenvalue `lambda`
+/// (1/s): the largest h with |R(h·λ)| ≤ 1. Infinite for λ = 0 and for growing modes
+/// (Re λ > 0), whose growth is the plant's own and no substep can stop.
+pub fn stable_substep(lambda: Complex<f64>) -> f64 {
+    let size = lambda.norm();
+    if size == 0.0 || lambda.re > 0.0 {
+        return f64::INFINITY;
+    }
+    // Along a ray into the left half-plane the region {|R| ≤ 1} is one interval from 0, and
+    // it lies inside |z| < 2.9 (its reach on the negative real axis is 2.785, on the imaginary
+    // axis 2√2): bisect between 0 and |z| = 4, where |R| ≥ 4⁴/24 − 4³/6 − … > 1.
+    let direction = lambda / size;
+    let (mut lo, mut hi) = (0.0, 4.0);
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if amplification(direction * mid) <= 1.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    lo / size
 }
 
 /// A right-hand side `dx/dt = f(t, x)` for [`integrate`]. Closures are systems too.
@@ -144,6 +181,24 @@ mod tests {
             assert!((t - (1.0 + 0.1 * k as f64)).abs() < 1e-15 && (h - 0.1).abs() < 1e-15);
         }
         assert_eq!(r.0[2].0 + r.0[2].1, 1.3);
+    }
+
+    #[test]
+    fn stability_limit_is_rk4s_on_the_axes() {
+        // Classical values: 2.785293563 on the negative real axis, 2√2 on the imaginary axis.
+        let real = stable_substep(Complex::new(-1000.0, 0.0));
+        assert!((real * 1000.0 - 2.785_293_563).abs() < 1e-8, "{real}");
+        let imaginary = stable_substep(Complex::new(-1e-12, 50.0));
+        assert!((imaginary * 50.0 - 8f64.sqrt()).abs() < 1e-6, "{imaginary}");
+        assert_eq!(stable_substep(Complex::new(0.0, 0.0)), f64::INFINITY);
+        // Just inside the limit a mode decays, just outside it grows, as integrate() shows.
+        for (factor, grows) in [(0.99, false), (1.01, true)] {
+            let lambda = -300.0;
+            let h = factor * stable_substep(Complex::new(lambda, 0.0));
+            let mut f = |_t: f64, x: &[f64; 1]| [lambda * x[0]];
+            let x = integrate(&mut f, 0.0, &[1.0], 200.0 * h, h).unwrap();
+            assert_eq!(x[0].abs() > 1.0, grows, "{factor}: {}", x[0]);
+        }
     }
 
     #[test]
