@@ -83,6 +83,28 @@ unsafe fn out<'a, T>(p: *mut T) -> Option<&'a mut T> {
     unsafe { p.as_mut() }
 }
 
+/// One export: `export!(fmi2Xxx(args…) as Xxx: fmi2XxxTYPE => |i| body);` defines
+/// `extern "C" fn fmi2Xxx(c: fmi2Component, args…) -> fmi2Status` that runs `body` on the
+/// instance behind `c` through [`guard`] (NULL check, catch_unwind, a panic logged and turned
+/// into fmi2Fatal), and checks its signature against fmi-sys's `fmi2XxxTYPE` from the official
+/// headers. `body` runs in an `unsafe` block: the argument conversions ([`slice`], [`cstr`],
+/// [`out`], …) rely on the FMI 2.0 calling contract stated once in the module doc.
+macro_rules! export {
+    (
+        $(#[$doc:meta])*
+        $name:ident($($arg:ident: $ty:ty),* $(,)?) as $function:ident: $signature:ident =>
+        |$i:ident| $body:expr
+    ) => {
+        $(#[$doc])*
+        #[unsafe(no_mangle)]
+        pub unsafe extern "C" fn $name(c: fmi2Component, $($arg: $ty),*) -> fmi2Status {
+            // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and every argument.
+            unsafe { guard::<HalfCarModel>(c, Function::$function, |$i| $body) }
+        }
+        const _: $signature = Some($name);
+    };
+}
+
 /// Runs `body` on the instance behind `c` inside the panic barrier.
 ///
 /// # Safety
@@ -152,22 +174,15 @@ pub unsafe extern "C" fn fmi2GetVersion() -> *const c_char {
 }
 const _: fmi2GetVersionTYPE = Some(fmi2GetVersion);
 
-/// Switches debug logging on or off, for all or the named log categories.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2SetDebugLogging(
-    c: fmi2Component,
-    loggingOn: fmi2Boolean,
-    nCategories: usize,
-    categories: *const fmi2String,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::SetDebugLogging, |i| {
-            i.set_debug_logging(loggingOn != 0, cstrs(categories, nCategories).as_deref())
-        })
-    }
-}
-const _: fmi2SetDebugLoggingTYPE = Some(fmi2SetDebugLogging);
+export!(
+    /// Switches debug logging on or off, for all or the named log categories.
+    fmi2SetDebugLogging(
+        loggingOn: fmi2Boolean,
+        nCategories: usize,
+        categories: *const fmi2String,
+    ) as SetDebugLogging: fmi2SetDebugLoggingTYPE =>
+    |i| i.set_debug_logging(loggingOn != 0, cstrs(categories, nCategories).as_deref())
+);
 
 /// Creates an instance; NULL (after a log line) for a bad name, GUID, type or callbacks.
 #[unsafe(no_mangle)]
@@ -206,599 +221,365 @@ pub unsafe extern "C" fn fmi2FreeInstance(c: fmi2Component) {
 }
 const _: fmi2FreeInstanceTYPE = Some(fmi2FreeInstance);
 
-/// Records start time and (if defined) stop time; the tolerance is not used.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2SetupExperiment(
-    c: fmi2Component,
-    _toleranceDefined: fmi2Boolean,
-    _tolerance: fmi2Real,
-    startTime: fmi2Real,
-    stopTimeDefined: fmi2Boolean,
-    stopTime: fmi2Real,
-) -> fmi2Status {
-    let stop = (stopTimeDefined != 0).then_some(stopTime);
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::SetupExperiment, |i| {
-            i.setup_experiment(startTime, stop)
-        })
+export!(
+    /// Records start time and (if defined) stop time; the tolerance is not used.
+    fmi2SetupExperiment(
+        _toleranceDefined: fmi2Boolean,
+        _tolerance: fmi2Real,
+        startTime: fmi2Real,
+        stopTimeDefined: fmi2Boolean,
+        stopTime: fmi2Real,
+    ) as SetupExperiment: fmi2SetupExperimentTYPE =>
+    |i| {
+        let stop = (stopTimeDefined != 0).then_some(stopTime);
+        i.setup_experiment(startTime, stop)
     }
-}
-const _: fmi2SetupExperimentTYPE = Some(fmi2SetupExperiment);
+);
 
-/// Enters Initialization Mode.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2EnterInitializationMode(c: fmi2Component) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::EnterInitializationMode, |i| {
-            i.enter_initialization_mode()
-        })
+export!(
+    /// Enters Initialization Mode.
+    fmi2EnterInitializationMode() as EnterInitializationMode: fmi2EnterInitializationModeTYPE =>
+    |i| i.enter_initialization_mode()
+);
+
+export!(
+    /// Leaves Initialization Mode: the model validates and initialises itself.
+    fmi2ExitInitializationMode() as ExitInitializationMode: fmi2ExitInitializationModeTYPE =>
+    |i| i.exit_initialization_mode()
+);
+
+export!(
+    /// Ends the simulation run.
+    fmi2Terminate() as Terminate: fmi2TerminateTYPE =>
+    |i| i.terminate()
+);
+
+export!(
+    /// Resets the instance to a fresh model in state Instantiated.
+    fmi2Reset() as Reset: fmi2ResetTYPE =>
+    |i| i.reset()
+);
+
+export!(
+    /// Reads Real variables.
+    fmi2GetReal(
+        vr: *const fmi2ValueReference,
+        nvr: usize,
+        value: *mut fmi2Real,
+    ) as GetReal: fmi2GetRealTYPE =>
+    |i| i.get_real(slice(vr, nvr), slice_mut(value, nvr))
+);
+
+export!(
+    /// Reads Integer and Enumeration variables.
+    fmi2GetInteger(
+        vr: *const fmi2ValueReference,
+        nvr: usize,
+        value: *mut fmi2Integer,
+    ) as GetInteger: fmi2GetIntegerTYPE =>
+    |i| i.get_integer(slice(vr, nvr), slice_mut(value, nvr))
+);
+
+export!(
+    /// Reads Boolean variables.
+    fmi2GetBoolean(
+        vr: *const fmi2ValueReference,
+        nvr: usize,
+        value: *mut fmi2Boolean,
+    ) as GetBoolean: fmi2GetBooleanTYPE =>
+    |i| i.get_boolean(slice(vr, nvr), slice_mut(value, nvr))
+);
+
+export!(
+    /// Reads String variables; the strings stay valid until the next fmi2GetString.
+    fmi2GetString(
+        vr: *const fmi2ValueReference,
+        nvr: usize,
+        value: *mut fmi2String,
+    ) as GetString: fmi2GetStringTYPE =>
+    |i| i.get_string(slice(vr, nvr), slice_mut(value, nvr))
+);
+
+export!(
+    /// Writes Real parameters, inputs and state start values.
+    fmi2SetReal(
+        vr: *const fmi2ValueReference,
+        nvr: usize,
+        value: *const fmi2Real,
+    ) as SetReal: fmi2SetRealTYPE =>
+    |i| i.set_real(slice(vr, nvr), slice(value, nvr))
+);
+
+export!(
+    /// Writes Integer and Enumeration parameters.
+    fmi2SetInteger(
+        vr: *const fmi2ValueReference,
+        nvr: usize,
+        value: *const fmi2Integer,
+    ) as SetInteger: fmi2SetIntegerTYPE =>
+    |i| i.set_integer(slice(vr, nvr), slice(value, nvr))
+);
+
+export!(
+    /// Writes Boolean parameters.
+    fmi2SetBoolean(
+        vr: *const fmi2ValueReference,
+        nvr: usize,
+        value: *const fmi2Boolean,
+    ) as SetBoolean: fmi2SetBooleanTYPE =>
+    |i| i.set_boolean(slice(vr, nvr), slice(value, nvr))
+);
+
+export!(
+    /// Writes String parameters (copied).
+    fmi2SetString(
+        vr: *const fmi2ValueReference,
+        nvr: usize,
+        value: *const fmi2String,
+    ) as SetString: fmi2SetStringTYPE =>
+    |i| i.set_string(slice(vr, nvr), cstrs(value, nvr).as_deref())
+);
+
+export!(
+    /// Saves the instance into a new or the given FMU state (if the XML allows FMU states).
+    fmi2GetFMUstate(FMUstate: *mut fmi2FMUstate) as GetFMUstate: fmi2GetFMUstateTYPE =>
+    |i| i.get_fmu_state(out(FMUstate))
+);
+
+export!(
+    /// Restores the instance from an FMU state (if the XML allows FMU states).
+    fmi2SetFMUstate(FMUstate: fmi2FMUstate) as SetFMUstate: fmi2SetFMUstateTYPE =>
+    |i| i.set_fmu_state(FMUstate)
+);
+
+export!(
+    /// Frees an FMU state and sets the pointer to NULL; NULL is a no-op.
+    fmi2FreeFMUstate(FMUstate: *mut fmi2FMUstate) as FreeFMUstate: fmi2FreeFMUstateTYPE =>
+    |i| i.free_fmu_state(out(FMUstate))
+);
+
+export!(
+    /// The number of bytes fmi2SerializeFMUstate needs for the FMU state.
+    fmi2SerializedFMUstateSize(
+        FMUstate: fmi2FMUstate,
+        size: *mut usize,
+    ) as SerializedFMUstateSize: fmi2SerializedFMUstateSizeTYPE =>
+    |i| i.serialized_fmu_state_size(FMUstate, out(size))
+);
+
+export!(
+    /// Writes the FMU state as `size` bytes (magic, version, GUID, length, payload, checksum).
+    fmi2SerializeFMUstate(
+        FMUstate: fmi2FMUstate,
+        serializedState: *mut fmi2Byte,
+        size: usize,
+    ) as SerializeFMUstate: fmi2SerializeFMUstateTYPE =>
+    |i| i.serialize_fmu_state(FMUstate, slice_mut(serializedState.cast::<u8>(), size))
+);
+
+export!(
+    /// Rebuilds an FMU state from serialized bytes, refusing (with the reason logged) anything
+    /// that is not intact bytes of this FMU.
+    fmi2DeSerializeFMUstate(
+        serializedState: *const fmi2Byte,
+        size: usize,
+        FMUstate: *mut fmi2FMUstate,
+    ) as DeSerializeFMUstate: fmi2DeSerializeFMUstateTYPE =>
+    |i| {
+        let bytes = if serializedState.is_null() {
+            None
+        } else {
+            slice(serializedState.cast::<u8>(), size)
+        };
+        i.deserialize_fmu_state(bytes, out(FMUstate))
     }
-}
-const _: fmi2EnterInitializationModeTYPE = Some(fmi2EnterInitializationMode);
+);
 
-/// Leaves Initialization Mode: the model validates and initialises itself.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2ExitInitializationMode(c: fmi2Component) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::ExitInitializationMode, |i| {
-            i.exit_initialization_mode()
-        })
+export!(
+    /// dvUnknown = J·dvKnown for outputs and state derivatives with respect to inputs and (in
+    /// Model Exchange) states.
+    fmi2GetDirectionalDerivative(
+        vUnknown_ref: *const fmi2ValueReference,
+        nUnknown: usize,
+        vKnown_ref: *const fmi2ValueReference,
+        nKnown: usize,
+        dvKnown: *const fmi2Real,
+        dvUnknown: *mut fmi2Real,
+    ) as GetDirectionalDerivative: fmi2GetDirectionalDerivativeTYPE =>
+    |i| {
+        i.get_directional_derivative(
+            slice(vUnknown_ref, nUnknown),
+            slice(vKnown_ref, nKnown),
+            slice(dvKnown, nKnown),
+            slice_mut(dvUnknown, nUnknown),
+        )
     }
-}
-const _: fmi2ExitInitializationModeTYPE = Some(fmi2ExitInitializationMode);
-
-/// Ends the simulation run.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2Terminate(c: fmi2Component) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe { guard::<HalfCarModel>(c, Function::Terminate, |i| i.terminate()) }
-}
-const _: fmi2TerminateTYPE = Some(fmi2Terminate);
-
-/// Resets the instance to a fresh model in state Instantiated.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2Reset(c: fmi2Component) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe { guard::<HalfCarModel>(c, Function::Reset, |i| i.reset()) }
-}
-const _: fmi2ResetTYPE = Some(fmi2Reset);
-
-/// Reads Real variables.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2GetReal(
-    c: fmi2Component,
-    vr: *const fmi2ValueReference,
-    nvr: usize,
-    value: *mut fmi2Real,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::GetReal, |i| {
-            i.get_real(slice(vr, nvr), slice_mut(value, nvr))
-        })
-    }
-}
-const _: fmi2GetRealTYPE = Some(fmi2GetReal);
-
-/// Reads Integer and Enumeration variables.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2GetInteger(
-    c: fmi2Component,
-    vr: *const fmi2ValueReference,
-    nvr: usize,
-    value: *mut fmi2Integer,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::GetInteger, |i| {
-            i.get_integer(slice(vr, nvr), slice_mut(value, nvr))
-        })
-    }
-}
-const _: fmi2GetIntegerTYPE = Some(fmi2GetInteger);
-
-/// Reads Boolean variables.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2GetBoolean(
-    c: fmi2Component,
-    vr: *const fmi2ValueReference,
-    nvr: usize,
-    value: *mut fmi2Boolean,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::GetBoolean, |i| {
-            i.get_boolean(slice(vr, nvr), slice_mut(value, nvr))
-        })
-    }
-}
-const _: fmi2GetBooleanTYPE = Some(fmi2GetBoolean);
-
-/// Reads String variables; the strings stay valid until the next fmi2GetString.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2GetString(
-    c: fmi2Component,
-    vr: *const fmi2ValueReference,
-    nvr: usize,
-    value: *mut fmi2String,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::GetString, |i| {
-            i.get_string(slice(vr, nvr), slice_mut(value, nvr))
-        })
-    }
-}
-const _: fmi2GetStringTYPE = Some(fmi2GetString);
-
-/// Writes Real parameters, inputs and state start values.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2SetReal(
-    c: fmi2Component,
-    vr: *const fmi2ValueReference,
-    nvr: usize,
-    value: *const fmi2Real,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::SetReal, |i| {
-            i.set_real(slice(vr, nvr), slice(value, nvr))
-        })
-    }
-}
-const _: fmi2SetRealTYPE = Some(fmi2SetReal);
-
-/// Writes Integer and Enumeration parameters.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2SetInteger(
-    c: fmi2Component,
-    vr: *const fmi2ValueReference,
-    nvr: usize,
-    value: *const fmi2Integer,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::SetInteger, |i| {
-            i.set_integer(slice(vr, nvr), slice(value, nvr))
-        })
-    }
-}
-const _: fmi2SetIntegerTYPE = Some(fmi2SetInteger);
-
-/// Writes Boolean parameters.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2SetBoolean(
-    c: fmi2Component,
-    vr: *const fmi2ValueReference,
-    nvr: usize,
-    value: *const fmi2Boolean,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::SetBoolean, |i| {
-            i.set_boolean(slice(vr, nvr), slice(value, nvr))
-        })
-    }
-}
-const _: fmi2SetBooleanTYPE = Some(fmi2SetBoolean);
-
-/// Writes String parameters (copied).
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2SetString(
-    c: fmi2Component,
-    vr: *const fmi2ValueReference,
-    nvr: usize,
-    value: *const fmi2String,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::SetString, |i| {
-            i.set_string(slice(vr, nvr), cstrs(value, nvr).as_deref())
-        })
-    }
-}
-const _: fmi2SetStringTYPE = Some(fmi2SetString);
-
-/// Saves the instance into a new or the given FMU state (if the XML allows FMU states).
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2GetFMUstate(
-    c: fmi2Component,
-    FMUstate: *mut fmi2FMUstate,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe { guard::<HalfCarModel>(c, Function::GetFMUstate, |i| i.get_fmu_state(out(FMUstate))) }
-}
-const _: fmi2GetFMUstateTYPE = Some(fmi2GetFMUstate);
-
-/// Restores the instance from an FMU state (if the XML allows FMU states).
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2SetFMUstate(c: fmi2Component, FMUstate: fmi2FMUstate) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe { guard::<HalfCarModel>(c, Function::SetFMUstate, |i| i.set_fmu_state(FMUstate)) }
-}
-const _: fmi2SetFMUstateTYPE = Some(fmi2SetFMUstate);
-
-/// Frees an FMU state and sets the pointer to NULL; NULL is a no-op.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2FreeFMUstate(
-    c: fmi2Component,
-    FMUstate: *mut fmi2FMUstate,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::FreeFMUstate, |i| {
-            i.free_fmu_state(out(FMUstate))
-        })
-    }
-}
-const _: fmi2FreeFMUstateTYPE = Some(fmi2FreeFMUstate);
-
-/// The number of bytes fmi2SerializeFMUstate needs for the FMU state.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2SerializedFMUstateSize(
-    c: fmi2Component,
-    FMUstate: fmi2FMUstate,
-    size: *mut usize,
-) -> fmi2Status {
-    let f = Function::SerializedFMUstateSize;
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c, the state and size.
-    unsafe { guard::<HalfCarModel>(c, f, |i| i.serialized_fmu_state_size(FMUstate, out(size))) }
-}
-const _: fmi2SerializedFMUstateSizeTYPE = Some(fmi2SerializedFMUstateSize);
-
-/// Writes the FMU state as `size` bytes (magic, version, GUID, length, payload, checksum).
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2SerializeFMUstate(
-    c: fmi2Component,
-    FMUstate: fmi2FMUstate,
-    serializedState: *mut fmi2Byte,
-    size: usize,
-) -> fmi2Status {
-    let f = Function::SerializeFMUstate;
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c, the state and the
-    // buffer; fmi2Byte is a C char, of u8's size and alignment.
-    unsafe {
-        guard::<HalfCarModel>(c, f, |i| {
-            i.serialize_fmu_state(FMUstate, slice_mut(serializedState.cast::<u8>(), size))
-        })
-    }
-}
-const _: fmi2SerializeFMUstateTYPE = Some(fmi2SerializeFMUstate);
-
-/// Rebuilds an FMU state from serialized bytes, refusing (with the reason logged) anything
-/// that is not intact bytes of this FMU.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2DeSerializeFMUstate(
-    c: fmi2Component,
-    serializedState: *const fmi2Byte,
-    size: usize,
-    FMUstate: *mut fmi2FMUstate,
-) -> fmi2Status {
-    let f = Function::DeSerializeFMUstate;
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c, the bytes and the
-    // state pointer; fmi2Byte is a C char, of u8's size and alignment.
-    unsafe {
-        guard::<HalfCarModel>(c, f, |i| {
-            let bytes = if serializedState.is_null() {
-                None
-            } else {
-                slice(serializedState.cast::<u8>(), size)
-            };
-            i.deserialize_fmu_state(bytes, out(FMUstate))
-        })
-    }
-}
-const _: fmi2DeSerializeFMUstateTYPE = Some(fmi2DeSerializeFMUstate);
-
-/// dvUnknown = J·dvKnown for outputs and state derivatives with respect to inputs and (in
-/// Model Exchange) states.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2GetDirectionalDerivative(
-    c: fmi2Component,
-    vUnknown_ref: *const fmi2ValueReference,
-    nUnknown: usize,
-    vKnown_ref: *const fmi2ValueReference,
-    nKnown: usize,
-    dvKnown: *const fmi2Real,
-    dvUnknown: *mut fmi2Real,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::GetDirectionalDerivative, |i| {
-            i.get_directional_derivative(
-                slice(vUnknown_ref, nUnknown),
-                slice(vKnown_ref, nKnown),
-                slice(dvKnown, nKnown),
-                slice_mut(dvUnknown, nUnknown),
-            )
-        })
-    }
-}
-const _: fmi2GetDirectionalDerivativeTYPE = Some(fmi2GetDirectionalDerivative);
+);
 
 // ---- Model Exchange ----
 
-/// Enters Event Mode.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2EnterEventMode(c: fmi2Component) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe { guard::<HalfCarModel>(c, Function::EnterEventMode, |i| i.enter_event_mode()) }
-}
-const _: fmi2EnterEventModeTYPE = Some(fmi2EnterEventMode);
+export!(
+    /// Enters Event Mode.
+    fmi2EnterEventMode() as EnterEventMode: fmi2EnterEventModeTYPE =>
+    |i| i.enter_event_mode()
+);
 
-/// One event iteration: nothing discrete changes, so it always converges at once.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2NewDiscreteStates(
-    c: fmi2Component,
-    eventInfo: *mut fmi2EventInfo,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::NewDiscreteStates, |i| {
-            i.new_discrete_states(out(eventInfo))
-        })
-    }
-}
-const _: fmi2NewDiscreteStatesTYPE = Some(fmi2NewDiscreteStates);
+export!(
+    /// One event iteration: nothing discrete changes, so it always converges at once.
+    fmi2NewDiscreteStates(
+        eventInfo: *mut fmi2EventInfo,
+    ) as NewDiscreteStates: fmi2NewDiscreteStatesTYPE =>
+    |i| i.new_discrete_states(out(eventInfo))
+);
 
-/// Enters Continuous-Time Mode.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2EnterContinuousTimeMode(c: fmi2Component) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::EnterContinuousTimeMode, |i| {
-            i.enter_continuous_time_mode()
-        })
-    }
-}
-const _: fmi2EnterContinuousTimeModeTYPE = Some(fmi2EnterContinuousTimeMode);
+export!(
+    /// Enters Continuous-Time Mode.
+    fmi2EnterContinuousTimeMode() as EnterContinuousTimeMode: fmi2EnterContinuousTimeModeTYPE =>
+    |i| i.enter_continuous_time_mode()
+);
 
-/// Acknowledges an integrator step: no event, no termination.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2CompletedIntegratorStep(
-    c: fmi2Component,
-    _noSetFMUStatePriorToCurrentPoint: fmi2Boolean,
-    enterEventMode: *mut fmi2Boolean,
-    terminateSimulation: *mut fmi2Boolean,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::CompletedIntegratorStep, |i| {
-            i.completed_integrator_step(out(enterEventMode), out(terminateSimulation))
-        })
-    }
-}
-const _: fmi2CompletedIntegratorStepTYPE = Some(fmi2CompletedIntegratorStep);
+export!(
+    /// Acknowledges an integrator step: no event, no termination.
+    fmi2CompletedIntegratorStep(
+        _noSetFMUStatePriorToCurrentPoint: fmi2Boolean,
+        enterEventMode: *mut fmi2Boolean,
+        terminateSimulation: *mut fmi2Boolean,
+    ) as CompletedIntegratorStep: fmi2CompletedIntegratorStepTYPE =>
+    |i| i.completed_integrator_step(out(enterEventMode), out(terminateSimulation))
+);
 
-/// Sets the model time.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2SetTime(c: fmi2Component, time: fmi2Real) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe { guard::<HalfCarModel>(c, Function::SetTime, |i| i.set_time(time)) }
-}
-const _: fmi2SetTimeTYPE = Some(fmi2SetTime);
+export!(
+    /// Sets the model time.
+    fmi2SetTime(time: fmi2Real) as SetTime: fmi2SetTimeTYPE =>
+    |i| i.set_time(time)
+);
 
-/// Sets the continuous states (nx must be the number of states).
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2SetContinuousStates(
-    c: fmi2Component,
-    x: *const fmi2Real,
-    nx: usize,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::SetContinuousStates, |i| {
-            i.set_continuous_states(slice(x, nx), nx)
-        })
-    }
-}
-const _: fmi2SetContinuousStatesTYPE = Some(fmi2SetContinuousStates);
+export!(
+    /// Sets the continuous states (nx must be the number of states).
+    fmi2SetContinuousStates(
+        x: *const fmi2Real,
+        nx: usize,
+    ) as SetContinuousStates: fmi2SetContinuousStatesTYPE =>
+    |i| i.set_continuous_states(slice(x, nx), nx)
+);
 
-/// Computes the state derivatives.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2GetDerivatives(
-    c: fmi2Component,
-    derivatives: *mut fmi2Real,
-    nx: usize,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::GetDerivatives, |i| {
-            i.get_derivatives(slice_mut(derivatives, nx), nx)
-        })
-    }
-}
-const _: fmi2GetDerivativesTYPE = Some(fmi2GetDerivatives);
+export!(
+    /// Computes the state derivatives.
+    fmi2GetDerivatives(
+        derivatives: *mut fmi2Real,
+        nx: usize,
+    ) as GetDerivatives: fmi2GetDerivativesTYPE =>
+    |i| i.get_derivatives(slice_mut(derivatives, nx), nx)
+);
 
-/// Computes the event indicators.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2GetEventIndicators(
-    c: fmi2Component,
-    eventIndicators: *mut fmi2Real,
-    ni: usize,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::GetEventIndicators, |i| {
-            i.get_event_indicators(slice_mut(eventIndicators, ni), ni)
-        })
-    }
-}
-const _: fmi2GetEventIndicatorsTYPE = Some(fmi2GetEventIndicators);
+export!(
+    /// Computes the event indicators.
+    fmi2GetEventIndicators(
+        eventIndicators: *mut fmi2Real,
+        ni: usize,
+    ) as GetEventIndicators: fmi2GetEventIndicatorsTYPE =>
+    |i| i.get_event_indicators(slice_mut(eventIndicators, ni), ni)
+);
 
-/// Reads the continuous states.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2GetContinuousStates(
-    c: fmi2Component,
-    x: *mut fmi2Real,
-    nx: usize,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::GetContinuousStates, |i| {
-            i.get_continuous_states(slice_mut(x, nx), nx)
-        })
-    }
-}
-const _: fmi2GetContinuousStatesTYPE = Some(fmi2GetContinuousStates);
+export!(
+    /// Reads the continuous states.
+    fmi2GetContinuousStates(
+        x: *mut fmi2Real,
+        nx: usize,
+    ) as GetContinuousStates: fmi2GetContinuousStatesTYPE =>
+    |i| i.get_continuous_states(slice_mut(x, nx), nx)
+);
 
-/// Reads the (positive) nominal magnitudes of the continuous states.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2GetNominalsOfContinuousStates(
-    c: fmi2Component,
-    x_nominal: *mut fmi2Real,
-    nx: usize,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::GetNominalsOfContinuousStates, |i| {
-            i.get_nominals(slice_mut(x_nominal, nx), nx)
-        })
-    }
-}
-const _: fmi2GetNominalsOfContinuousStatesTYPE = Some(fmi2GetNominalsOfContinuousStates);
+export!(
+    /// Reads the (positive) nominal magnitudes of the continuous states.
+    fmi2GetNominalsOfContinuousStates(
+        x_nominal: *mut fmi2Real,
+        nx: usize,
+    ) as GetNominalsOfContinuousStates: fmi2GetNominalsOfContinuousStatesTYPE =>
+    |i| i.get_nominals(slice_mut(x_nominal, nx), nx)
+);
 
 // ---- Co-Simulation ----
 
-/// Sets time derivatives of Real inputs for the next step.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2SetRealInputDerivatives(
-    c: fmi2Component,
-    vr: *const fmi2ValueReference,
-    nvr: usize,
-    order: *const fmi2Integer,
-    value: *const fmi2Real,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::SetRealInputDerivatives, |i| {
-            i.set_real_input_derivatives(slice(vr, nvr), slice(order, nvr), slice(value, nvr))
-        })
-    }
-}
-const _: fmi2SetRealInputDerivativesTYPE = Some(fmi2SetRealInputDerivatives);
+export!(
+    /// Sets time derivatives of Real inputs for the next step.
+    fmi2SetRealInputDerivatives(
+        vr: *const fmi2ValueReference,
+        nvr: usize,
+        order: *const fmi2Integer,
+        value: *const fmi2Real,
+    ) as SetRealInputDerivatives: fmi2SetRealInputDerivativesTYPE =>
+    |i| i.set_real_input_derivatives(slice(vr, nvr), slice(order, nvr), slice(value, nvr))
+);
 
-/// Reads time derivatives of Real outputs.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2GetRealOutputDerivatives(
-    c: fmi2Component,
-    vr: *const fmi2ValueReference,
-    nvr: usize,
-    order: *const fmi2Integer,
-    value: *mut fmi2Real,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::GetRealOutputDerivatives, |i| {
-            i.get_real_output_derivatives(slice(vr, nvr), slice(order, nvr), slice_mut(value, nvr))
-        })
-    }
-}
-const _: fmi2GetRealOutputDerivativesTYPE = Some(fmi2GetRealOutputDerivatives);
+export!(
+    /// Reads time derivatives of Real outputs.
+    fmi2GetRealOutputDerivatives(
+        vr: *const fmi2ValueReference,
+        nvr: usize,
+        order: *const fmi2Integer,
+        value: *mut fmi2Real,
+    ) as GetRealOutputDerivatives: fmi2GetRealOutputDerivativesTYPE =>
+    |i| i.get_real_output_derivatives(slice(vr, nvr), slice(order, nvr), slice_mut(value, nvr))
+);
 
-/// Integrates from currentCommunicationPoint over communicationStepSize (synchronously).
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2DoStep(
-    c: fmi2Component,
-    currentCommunicationPoint: fmi2Real,
-    communicationStepSize: fmi2Real,
-    _noSetFMUStatePriorToCurrentPoint: fmi2Boolean,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::DoStep, |i| {
-            i.do_step(currentCommunicationPoint, communicationStepSize)
-        })
-    }
-}
-const _: fmi2DoStepTYPE = Some(fmi2DoStep);
+export!(
+    /// Integrates from currentCommunicationPoint over communicationStepSize (synchronously).
+    fmi2DoStep(
+        currentCommunicationPoint: fmi2Real,
+        communicationStepSize: fmi2Real,
+        _noSetFMUStatePriorToCurrentPoint: fmi2Boolean,
+    ) as DoStep: fmi2DoStepTYPE =>
+    |i| i.do_step(currentCommunicationPoint, communicationStepSize)
+);
 
-/// Nothing to cancel (fmi2DoStep is synchronous): logs and returns fmi2Error.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2CancelStep(c: fmi2Component) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe { guard::<HalfCarModel>(c, Function::CancelStep, |i| i.cancel_step()) }
-}
-const _: fmi2CancelStepTYPE = Some(fmi2CancelStep);
+export!(
+    /// Nothing to cancel (fmi2DoStep is synchronous): logs and returns fmi2Error.
+    fmi2CancelStep() as CancelStep: fmi2CancelStepTYPE =>
+    |i| i.cancel_step()
+);
 
-/// fmi2DoStepStatus is never available (no pending step): fmi2Discard.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2GetStatus(
-    c: fmi2Component,
-    s: fmi2StatusKind,
-    value: *mut fmi2Status,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe { guard::<HalfCarModel>(c, Function::GetStatus, |i| i.get_status(s, out(value))) }
-}
-const _: fmi2GetStatusTYPE = Some(fmi2GetStatus);
+export!(
+    /// fmi2DoStepStatus is never available (no pending step): fmi2Discard.
+    fmi2GetStatus(s: fmi2StatusKind, value: *mut fmi2Status) as GetStatus: fmi2GetStatusTYPE =>
+    |i| i.get_status(s, out(value))
+);
 
-/// fmi2LastSuccessfulTime is the current communication point; other kinds: fmi2Discard.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2GetRealStatus(
-    c: fmi2Component,
-    s: fmi2StatusKind,
-    value: *mut fmi2Real,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::GetRealStatus, |i| {
-            i.get_real_status(s, out(value))
-        })
-    }
-}
-const _: fmi2GetRealStatusTYPE = Some(fmi2GetRealStatus);
+export!(
+    /// fmi2LastSuccessfulTime is the current communication point; other kinds: fmi2Discard.
+    fmi2GetRealStatus(
+        s: fmi2StatusKind,
+        value: *mut fmi2Real,
+    ) as GetRealStatus: fmi2GetRealStatusTYPE =>
+    |i| i.get_real_status(s, out(value))
+);
 
-/// No Integer status exists in FMI 2.0: fmi2Discard.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2GetIntegerStatus(
-    c: fmi2Component,
-    s: fmi2StatusKind,
-    value: *mut fmi2Integer,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::GetIntegerStatus, |i| {
-            i.get_integer_status(s, out(value))
-        })
-    }
-}
-const _: fmi2GetIntegerStatusTYPE = Some(fmi2GetIntegerStatus);
+export!(
+    /// No Integer status exists in FMI 2.0: fmi2Discard.
+    fmi2GetIntegerStatus(
+        s: fmi2StatusKind,
+        value: *mut fmi2Integer,
+    ) as GetIntegerStatus: fmi2GetIntegerStatusTYPE =>
+    |i| i.get_integer_status(s, out(value))
+);
 
-/// fmi2Terminated is false (the slave never asks to stop); other kinds: fmi2Discard.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2GetBooleanStatus(
-    c: fmi2Component,
-    s: fmi2StatusKind,
-    value: *mut fmi2Boolean,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::GetBooleanStatus, |i| {
-            i.get_boolean_status(s, out(value))
-        })
-    }
-}
-const _: fmi2GetBooleanStatusTYPE = Some(fmi2GetBooleanStatus);
+export!(
+    /// fmi2Terminated is false (the slave never asks to stop); other kinds: fmi2Discard.
+    fmi2GetBooleanStatus(
+        s: fmi2StatusKind,
+        value: *mut fmi2Boolean,
+    ) as GetBooleanStatus: fmi2GetBooleanStatusTYPE =>
+    |i| i.get_boolean_status(s, out(value))
+);
 
-/// fmi2PendingStatus is never available (nothing pending): fmi2Discard.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn fmi2GetStringStatus(
-    c: fmi2Component,
-    s: fmi2StatusKind,
-    value: *mut fmi2String,
-) -> fmi2Status {
-    // SAFETY: the FMI 2.0 calling contract (module doc) holds for c and the arrays.
-    unsafe {
-        guard::<HalfCarModel>(c, Function::GetStringStatus, |i| {
-            i.get_string_status(s, out(value))
-        })
-    }
-}
-const _: fmi2GetStringStatusTYPE = Some(fmi2GetStringStatus);
+export!(
+    /// fmi2PendingStatus is never available (nothing pending): fmi2Discard.
+    fmi2GetStringStatus(
+        s: fmi2StatusKind,
+        value: *mut fmi2String,
+    ) as GetStringStatus: fmi2GetStringStatusTYPE =>
+    |i| i.get_string_status(s, out(value))
+);
 
 #[cfg(test)]
 mod tests {
