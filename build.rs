@@ -178,6 +178,7 @@ fn main() {
     let mut reader = Reader::from_str(&text);
     let mut vars: Vec<Var> = Vec::new();
     let mut units: HashSet<String> = HashSet::new();
+    let mut interfaces: HashMap<String, HashMap<String, String>> = HashMap::new();
     let mut in_variable = false;
     loop {
         match reader
@@ -190,6 +191,9 @@ fn main() {
                 match tag.as_str() {
                     "Unit" => {
                         units.insert(a["name"].clone());
+                    }
+                    "ModelExchange" | "CoSimulation" => {
+                        interfaces.insert(tag.clone(), a.clone());
                     }
                     "ScalarVariable" => {
                         in_variable = true;
@@ -423,6 +427,24 @@ fn main() {
     )
     .unwrap();
     writeln!(rs, "pub const GUID: &str = {guid:?};").unwrap();
+    // The capability flags as constants, so the binary never scans its own XML at run time.
+    for (tag, konst) in [
+        ("ModelExchange", "MODEL_EXCHANGE_CAPABILITIES"),
+        ("CoSimulation", "CO_SIMULATION_CAPABILITIES"),
+    ] {
+        let a = interfaces
+            .get(tag)
+            .unwrap_or_else(|| panic!("no <{tag}> element"));
+        let flag = |name: &str| a.get(name).is_some_and(|v| v == "true");
+        writeln!(
+            rs,
+            "/// The capability flags of `<{tag}>`.\npub const {konst}: Capabilities = Capabilities {{ can_get_and_set_fmu_state: {}, can_serialize_fmu_state: {}, provides_directional_derivative: {} }};",
+            flag("canGetAndSetFMUstate"),
+            flag("canSerializeFMUstate"),
+            flag("providesDirectionalDerivative")
+        )
+        .unwrap();
+    }
     writeln!(rs, "/// The final modelDescription.xml.").unwrap();
     writeln!(rs, "pub const MODEL_DESCRIPTION: &str = {xml:?};").unwrap();
     writeln!(rs, "/// Every variable, in modelDescription.xml order.").unwrap();

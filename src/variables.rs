@@ -105,6 +105,18 @@ pub struct Variable {
     pub slot: usize,
 }
 
+/// Capability flags modelDescription.xml declares for one interface (generated constants
+/// [`MODEL_EXCHANGE_CAPABILITIES`] and [`CO_SIMULATION_CAPABILITIES`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Capabilities {
+    /// `canGetAndSetFMUstate`.
+    pub can_get_and_set_fmu_state: bool,
+    /// `canSerializeFMUstate`.
+    pub can_serialize_fmu_state: bool,
+    /// `providesDirectionalDerivative`.
+    pub provides_directional_derivative: bool,
+}
+
 include!(concat!(env!("OUT_DIR"), "/variables.rs"));
 
 /// Finds a variable by the base type of the function that names it and its value reference.

@@ -27,7 +27,9 @@ use super::state_machine::{self, Function, Interface, State};
 use super::status::{OK, Status};
 use crate::model::Model;
 use crate::model::car_model::snapshot::{self, Reader, put_f64, put_str, put_u8, put_u32, put_u64};
-use crate::variables::{GUID, MODEL_DESCRIPTION};
+use crate::variables::{
+    CO_SIMULATION_CAPABILITIES, Capabilities, GUID, MODEL_EXCHANGE_CAPABILITIES,
+};
 use fmi_sys::fmi2::fmi2FMUstate;
 
 /// First bytes of every serialized FMU state of this FMU.
@@ -133,22 +135,12 @@ fn payload_of(bytes: &[u8]) -> Result<&[u8], String> {
     Ok(payload)
 }
 
-/// Whether modelDescription.xml sets the capability `flag` to "true" on the element of
-/// `interface` (`<ModelExchange …/>` or `<CoSimulation …/>`).
-pub fn capability(interface: Interface, flag: &str) -> bool {
-    let tag = match interface {
-        Interface::ModelExchange => "<ModelExchange",
-        Interface::CoSimulation => "<CoSimulation",
-    };
-    let Some(start) = MODEL_DESCRIPTION.find(tag) else {
-        return false;
-    };
-    let element = &MODEL_DESCRIPTION[start..];
-    let element = &element[..element.find('>').unwrap_or(element.len())];
-    let wanted = format!("{flag}=\"true\"");
-    element
-        .split_whitespace()
-        .any(|attribute| attribute.trim_end_matches('/') == wanted)
+/// The capability flags modelDescription.xml declares for `interface` (build-time constants).
+pub fn capabilities(interface: Interface) -> &'static Capabilities {
+    match interface {
+        Interface::ModelExchange => &MODEL_EXCHANGE_CAPABILITIES,
+        Interface::CoSimulation => &CO_SIMULATION_CAPABILITIES,
+    }
 }
 
 impl<M: Model> Instance<M> {
@@ -163,7 +155,7 @@ impl<M: Model> Instance<M> {
 
     fn serialization_enabled(&self, f: Function) -> Result<(), Status> {
         self.check(f)?;
-        if capability(self.interface, "canSerializeFMUstate") {
+        if capabilities(self.interface).can_serialize_fmu_state {
             Ok(())
         } else {
             self.unsupported(f, "canSerializeFMUstate").map(|_| ())
@@ -362,27 +354,39 @@ mod tests {
     use super::*;
     use std::ptr::null_mut;
 
+    /// Whether the final modelDescription.xml sets `flag="true"` on `interface`'s element:
+    /// an independent reading of the XML, to check the generated constants against.
+    fn declared(interface: Interface, flag: &str) -> bool {
+        let xml = crate::variables::MODEL_DESCRIPTION;
+        let tag = match interface {
+            Interface::ModelExchange => "<ModelExchange",
+            Interface::CoSimulation => "<CoSimulation",
+        };
+        let start = xml.find(tag).unwrap();
+        let element = &xml[start..start + xml[start..].find('>').unwrap()];
+        element
+            .split_whitespace()
+            .any(|a| a.trim_end_matches('/') == format!("{flag}=\"true\""))
+    }
+
     #[test]
-    fn capabilities_are_read_from_the_model_description() {
-        let cs = Interface::CoSimulation;
-        let me = Interface::ModelExchange;
-        assert!(capability(cs, "canHandleVariableCommunicationStepSize"));
-        assert!(capability(cs, "canInterpolateInputs"));
-        assert!(
-            !capability(me, "canInterpolateInputs"),
-            "a CS attribute, not on ME"
-        );
-        assert!(capability(me, "canNotUseMemoryManagementFunctions"));
-        for interface in [cs, me] {
-            for flag in [
-                "canGetAndSetFMUstate",
-                "canSerializeFMUstate",
-                "providesDirectionalDerivative",
-            ] {
-                assert!(capability(interface, flag), "{interface} {flag}");
-            }
+    fn generated_capabilities_are_the_model_descriptions() {
+        for interface in [Interface::ModelExchange, Interface::CoSimulation] {
+            let c = capabilities(interface);
+            assert_eq!(
+                c.can_get_and_set_fmu_state,
+                declared(interface, "canGetAndSetFMUstate")
+            );
+            assert_eq!(
+                c.can_serialize_fmu_state,
+                declared(interface, "canSerializeFMUstate")
+            );
+            assert_eq!(
+                c.provides_directional_derivative,
+                declared(interface, "providesDirectionalDerivative")
+            );
+            assert!(c.can_get_and_set_fmu_state && c.provides_directional_derivative);
         }
-        assert!(!capability(cs, "canHandle"), "whole attribute names only");
     }
 
     /// Serializes the state in `slot` through the instance's functions.

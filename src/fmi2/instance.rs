@@ -174,7 +174,7 @@ impl<M: Model> Instance<M> {
             fmu_states: Vec::new(),
             index: VariableIndex::new(),
             real_writes: Vec::new(),
-            fmu_state_enabled: fmu_state::capability(interface, "canGetAndSetFMUstate"),
+            fmu_state_enabled: fmu_state::capabilities(interface).can_get_and_set_fmu_state,
         }))
     }
 
@@ -554,7 +554,7 @@ impl<M: Model> Instance<M> {
     ) -> Outcome {
         let f = Function::GetDirectionalDerivative;
         self.check(f)?;
-        if !fmu_state::capability(self.interface, "providesDirectionalDerivative") {
+        if !fmu_state::capabilities(self.interface).provides_directional_derivative {
             return self.unsupported(f, "providesDirectionalDerivative");
         }
         let unknowns = self.non_null(f, "vUnknown_ref[]", unknowns)?;
