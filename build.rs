@@ -169,13 +169,21 @@ fn dependencies_of(
     deps
 }
 
-fn main() {
-    let src = "modelDescription.xml.in";
-    println!("cargo:rerun-if-changed={src}");
-    println!("cargo:rerun-if-changed=build.rs");
-    let text = std::fs::read_to_string(src).expect("cannot read modelDescription.xml.in");
+/// What the parser reads from modelDescription.xml.in.
+struct Parsed {
+    /// Every ScalarVariable, in file order, `derivative` resolved to a 1-based index.
+    vars: Vec<Var>,
+    /// The units of UnitDefinitions.
+    units: HashSet<String>,
+    /// The attributes of `<ModelExchange>` and `<CoSimulation>`, by tag.
+    interfaces: HashMap<String, HashMap<String, String>>,
+    /// Position in `vars` by variable name.
+    index_of: HashMap<String, usize>,
+}
 
-    let mut reader = Reader::from_str(&text);
+/// Reads the variables, units and interface elements of the .in (panics on malformed XML).
+fn parse(text: &str) -> Parsed {
+    let mut reader = Reader::from_str(text);
     let mut vars: Vec<Var> = Vec::new();
     let mut units: HashSet<String> = HashSet::new();
     let mut interfaces: HashMap<String, HashMap<String, String>> = HashMap::new();
@@ -256,10 +264,21 @@ fn main() {
         });
     }
 
+    Parsed {
+        vars,
+        units,
+        interfaces,
+        index_of,
+    }
+}
+
+/// Panics, naming the variable, on anything that would make the interface inconsistent.
+fn check(parsed: &Parsed) {
+    let (vars, units) = (&parsed.vars, &parsed.units);
     // Checks that keep the interface self-consistent.
     let mut names = HashSet::new();
     let mut refs = HashSet::new();
-    for v in &vars {
+    for v in vars {
         assert!(
             names.insert(v.name.clone()),
             "duplicate variable name {}",
@@ -323,22 +342,29 @@ fn main() {
         1,
         "need exactly one independent variable"
     );
+}
 
+/// The GUID: a hash of the .in, so it changes exactly when the interface does.
+fn guid_of(text: &str) -> String {
     // GUID: a hash of the interface, so it changes exactly when the interface does.
     let body = text.as_bytes();
     let (h1, h2) = (
         fnv1a(0xcbf2_9ce4_8422_2325, body),
         fnv1a(0x6c62_272e_07bb_0142, body),
     );
-    let guid = format!(
+    format!(
         "{{{:08x}-{:04x}-{:04x}-{:04x}-{:012x}}}",
         h1 >> 32,
         (h1 >> 16) & 0xffff,
         h1 & 0xffff,
         h2 >> 48,
         h2 & 0xffff_ffff_ffff
-    );
+    )
+}
 
+/// The final modelDescription.xml: GUID, version and ModelStructure filled in.
+fn emit_model_description(text: &str, parsed: &Parsed, guid: &str) -> String {
+    let (vars, index_of) = (&parsed.vars, &parsed.index_of);
     // ModelStructure (indices are 1-based positions in ModelVariables).
     let index = |i: usize| i + 1;
     let outputs: Vec<usize> = (0..vars.len())
@@ -371,7 +397,7 @@ fn main() {
     let dependencies: HashMap<usize, Vec<(usize, String)>> = outputs
         .iter()
         .chain(&derivatives)
-        .map(|&i| (i, dependencies_of(&vars, &index_of, &states, i)))
+        .map(|&i| (i, dependencies_of(vars, index_of, &states, i)))
         .collect();
     let list = |tag: &str, items: &mut dyn Iterator<Item = usize>, with_dependencies: bool| {
         let mut s = format!("    <{tag}>\n");
@@ -406,18 +432,25 @@ fn main() {
             false
         )
     );
-    let text = strip_attribute(&strip_attribute(&text, "dependenciesKind"), "dependencies");
-    let text = resolve_derivative_names(&text, &index_of);
+    let text = strip_attribute(&strip_attribute(text, "dependenciesKind"), "dependencies");
+    let text = resolve_derivative_names(&text, index_of);
     let xml = text
-        .replace("@GUID@", &guid)
+        .replace("@GUID@", guid)
         .replace("@VERSION@", &std::env::var("CARGO_PKG_VERSION").unwrap())
         .replace("@MODEL_STRUCTURE@", &structure);
     // The comment on how this file is made is for the .in only.
-    let xml = match (xml.find("<!--"), xml.find("-->")) {
+    match (xml.find("<!--"), xml.find("-->")) {
         (Some(a), Some(b)) => format!("{}{}", &xml[..a], xml[b + 3..].trim_start()),
         _ => xml,
-    };
+    }
+}
 
+/// The Rust variable table (`variables.rs` in OUT_DIR).
+fn emit_table(parsed: &Parsed, guid: &str, xml: &str) -> String {
+    let (vars, interfaces) = (&parsed.vars, &parsed.interfaces);
+    let derivatives: Vec<usize> = (0..vars.len())
+        .filter(|&i| vars[i].derivative.is_some())
+        .collect();
     // The Rust table.
     let mut slots = HashMap::<&str, usize>::new();
     let mut rs = String::new();
@@ -450,7 +483,7 @@ fn main() {
     writeln!(rs, "/// Every variable, in modelDescription.xml order.").unwrap();
     writeln!(rs, "pub static VARIABLES: [Variable; {}] = [", vars.len()).unwrap();
     let mut slot_of = Vec::new();
-    for v in &vars {
+    for v in vars {
         let store = match v.kind.as_str() {
             "Enumeration" | "Integer" => "Integer",
             k => k,
@@ -538,7 +571,7 @@ fn main() {
         "/// Value references by variable name.\n#[allow(dead_code)]\npub mod vr {{"
     )
     .unwrap();
-    for v in &vars {
+    for v in vars {
         writeln!(
             rs,
             "    /// `{}`\n    pub const {}: u32 = {};",
@@ -561,6 +594,19 @@ fn main() {
     }
     writeln!(rs, "}}").unwrap();
 
+    rs
+}
+
+fn main() {
+    let src = "modelDescription.xml.in";
+    println!("cargo:rerun-if-changed={src}");
+    println!("cargo:rerun-if-changed=build.rs");
+    let text = std::fs::read_to_string(src).expect("cannot read modelDescription.xml.in");
+    let parsed = parse(&text);
+    check(&parsed);
+    let guid = guid_of(&text);
+    let xml = emit_model_description(&text, &parsed, &guid);
+    let rs = emit_table(&parsed, &guid, &xml);
     let out = PathBuf::from(std::env::var("OUT_DIR").unwrap());
     std::fs::write(out.join("variables.rs"), rs).unwrap();
     std::fs::write(out.join("modelDescription.xml"), xml).unwrap();
