@@ -26,6 +26,9 @@ struct Var {
     dependencies: Option<Vec<String>>,
     /// One `dependenciesKind` per dependency (a single kind in the .in applies to all).
     dependencies_kind: Vec<String>,
+    /// Declared `min` and `max` (Reals), for the model's range checks.
+    min: Option<String>,
+    max: Option<String>,
 }
 
 /// Removes every ` name="…"` attribute (with the white space before it) from `xml`: the .in
@@ -166,15 +169,24 @@ fn dependencies_of(
     deps
 }
 
-fn main() {
-    let src = "modelDescription.xml.in";
-    println!("cargo:rerun-if-changed={src}");
-    println!("cargo:rerun-if-changed=build.rs");
-    let text = std::fs::read_to_string(src).expect("cannot read modelDescription.xml.in");
+/// What the parser reads from modelDescription.xml.in.
+struct Parsed {
+    /// Every ScalarVariable, in file order, `derivative` resolved to a 1-based index.
+    vars: Vec<Var>,
+    /// The units of UnitDefinitions.
+    units: HashSet<String>,
+    /// The attributes of `<ModelExchange>` and `<CoSimulation>`, by tag.
+    interfaces: HashMap<String, HashMap<String, String>>,
+    /// Position in `vars` by variable name.
+    index_of: HashMap<String, usize>,
+}
 
-    let mut reader = Reader::from_str(&text);
+/// Reads the variables, units and interface elements of the .in (panics on malformed XML).
+fn parse(text: &str) -> Parsed {
+    let mut reader = Reader::from_str(text);
     let mut vars: Vec<Var> = Vec::new();
     let mut units: HashSet<String> = HashSet::new();
+    let mut interfaces: HashMap<String, HashMap<String, String>> = HashMap::new();
     let mut in_variable = false;
     loop {
         match reader
@@ -187,6 +199,9 @@ fn main() {
                 match tag.as_str() {
                     "Unit" => {
                         units.insert(a["name"].clone());
+                    }
+                    "ModelExchange" | "CoSimulation" => {
+                        interfaces.insert(tag.clone(), a.clone());
                     }
                     "ScalarVariable" => {
                         in_variable = true;
@@ -205,6 +220,8 @@ fn main() {
                             unit: None,
                             derivative: None,
                             derivative_of: None,
+                            min: None,
+                            max: None,
                             dependencies: a
                                 .get("dependencies")
                                 .map(|d| d.split_whitespace().map(String::from).collect()),
@@ -220,6 +237,8 @@ fn main() {
                         v.start = a.get("start").cloned();
                         v.unit = a.get("unit").cloned();
                         v.derivative_of = a.get("derivative").cloned();
+                        v.min = a.get("min").cloned();
+                        v.max = a.get("max").cloned();
                     }
                     _ => {}
                 }
@@ -245,10 +264,21 @@ fn main() {
         });
     }
 
+    Parsed {
+        vars,
+        units,
+        interfaces,
+        index_of,
+    }
+}
+
+/// Panics, naming the variable, on anything that would make the interface inconsistent.
+fn check(parsed: &Parsed) {
+    let (vars, units) = (&parsed.vars, &parsed.units);
     // Checks that keep the interface self-consistent.
     let mut names = HashSet::new();
     let mut refs = HashSet::new();
-    for v in &vars {
+    for v in vars {
         assert!(
             names.insert(v.name.clone()),
             "duplicate variable name {}",
@@ -312,22 +342,29 @@ fn main() {
         1,
         "need exactly one independent variable"
     );
+}
 
+/// The GUID: a hash of the .in, so it changes exactly when the interface does.
+fn guid_of(text: &str) -> String {
     // GUID: a hash of the interface, so it changes exactly when the interface does.
     let body = text.as_bytes();
     let (h1, h2) = (
         fnv1a(0xcbf2_9ce4_8422_2325, body),
         fnv1a(0x6c62_272e_07bb_0142, body),
     );
-    let guid = format!(
+    format!(
         "{{{:08x}-{:04x}-{:04x}-{:04x}-{:012x}}}",
         h1 >> 32,
         (h1 >> 16) & 0xffff,
         h1 & 0xffff,
         h2 >> 48,
         h2 & 0xffff_ffff_ffff
-    );
+    )
+}
 
+/// The final modelDescription.xml: GUID, version and ModelStructure filled in.
+fn emit_model_description(text: &str, parsed: &Parsed, guid: &str) -> String {
+    let (vars, index_of) = (&parsed.vars, &parsed.index_of);
     // ModelStructure (indices are 1-based positions in ModelVariables).
     let index = |i: usize| i + 1;
     let outputs: Vec<usize> = (0..vars.len())
@@ -360,7 +397,7 @@ fn main() {
     let dependencies: HashMap<usize, Vec<(usize, String)>> = outputs
         .iter()
         .chain(&derivatives)
-        .map(|&i| (i, dependencies_of(&vars, &index_of, &states, i)))
+        .map(|&i| (i, dependencies_of(vars, index_of, &states, i)))
         .collect();
     let list = |tag: &str, items: &mut dyn Iterator<Item = usize>, with_dependencies: bool| {
         let mut s = format!("    <{tag}>\n");
@@ -395,18 +432,25 @@ fn main() {
             false
         )
     );
-    let text = strip_attribute(&strip_attribute(&text, "dependenciesKind"), "dependencies");
-    let text = resolve_derivative_names(&text, &index_of);
+    let text = strip_attribute(&strip_attribute(text, "dependenciesKind"), "dependencies");
+    let text = resolve_derivative_names(&text, index_of);
     let xml = text
-        .replace("@GUID@", &guid)
+        .replace("@GUID@", guid)
         .replace("@VERSION@", &std::env::var("CARGO_PKG_VERSION").unwrap())
         .replace("@MODEL_STRUCTURE@", &structure);
     // The comment on how this file is made is for the .in only.
-    let xml = match (xml.find("<!--"), xml.find("-->")) {
+    match (xml.find("<!--"), xml.find("-->")) {
         (Some(a), Some(b)) => format!("{}{}", &xml[..a], xml[b + 3..].trim_start()),
         _ => xml,
-    };
+    }
+}
 
+/// The Rust variable table (`variables.rs` in OUT_DIR).
+fn emit_table(parsed: &Parsed, guid: &str, xml: &str) -> String {
+    let (vars, interfaces) = (&parsed.vars, &parsed.interfaces);
+    let derivatives: Vec<usize> = (0..vars.len())
+        .filter(|&i| vars[i].derivative.is_some())
+        .collect();
     // The Rust table.
     let mut slots = HashMap::<&str, usize>::new();
     let mut rs = String::new();
@@ -416,12 +460,30 @@ fn main() {
     )
     .unwrap();
     writeln!(rs, "pub const GUID: &str = {guid:?};").unwrap();
+    // The capability flags as constants, so the binary never scans its own XML at run time.
+    for (tag, konst) in [
+        ("ModelExchange", "MODEL_EXCHANGE_CAPABILITIES"),
+        ("CoSimulation", "CO_SIMULATION_CAPABILITIES"),
+    ] {
+        let a = interfaces
+            .get(tag)
+            .unwrap_or_else(|| panic!("no <{tag}> element"));
+        let flag = |name: &str| a.get(name).is_some_and(|v| v == "true");
+        writeln!(
+            rs,
+            "/// The capability flags of `<{tag}>`.\npub const {konst}: Capabilities = Capabilities {{ can_get_and_set_fmu_state: {}, can_serialize_fmu_state: {}, provides_directional_derivative: {} }};",
+            flag("canGetAndSetFMUstate"),
+            flag("canSerializeFMUstate"),
+            flag("providesDirectionalDerivative")
+        )
+        .unwrap();
+    }
     writeln!(rs, "/// The final modelDescription.xml.").unwrap();
     writeln!(rs, "pub const MODEL_DESCRIPTION: &str = {xml:?};").unwrap();
     writeln!(rs, "/// Every variable, in modelDescription.xml order.").unwrap();
     writeln!(rs, "pub static VARIABLES: [Variable; {}] = [", vars.len()).unwrap();
     let mut slot_of = Vec::new();
-    for v in &vars {
+    for v in vars {
         let store = match v.kind.as_str() {
             "Enumeration" | "Integer" => "Integer",
             k => k,
@@ -445,9 +507,14 @@ fn main() {
                 .map(|f| f.to_uppercase().collect::<String>() + c.as_str())
                 .unwrap_or_default()
         };
+        // Bounds of Reals only: Integer bounds are checked by the model's own enumerations.
+        let bound = |b: &Option<String>| match (v.kind.as_str(), b) {
+            ("Real", Some(x)) => format!("Some({:?})", x.parse::<f64>().expect("real bound")),
+            _ => "None".to_string(),
+        };
         writeln!(
             rs,
-            "    Variable {{ name: {:?}, value_reference: {}, kind: Kind::{}, causality: Causality::{}, variability: Variability::{}, initial: Initial::{}, start: {}, unit: {:?}, description: {:?}, slot: {} }},",
+            "    Variable {{ name: {:?}, value_reference: {}, kind: Kind::{}, causality: Causality::{}, variability: Variability::{}, initial: Initial::{}, start: {}, min: {}, max: {}, unit: {:?}, description: {:?}, slot: {} }},",
             v.name,
             v.vr,
             v.kind,
@@ -455,6 +522,8 @@ fn main() {
             cap(&v.variability),
             cap(v.initial.as_deref().unwrap_or("none")),
             start,
+            bound(&v.min),
+            bound(&v.max),
             v.unit.as_deref().unwrap_or(""),
             v.description,
             *slot
@@ -502,7 +571,7 @@ fn main() {
         "/// Value references by variable name.\n#[allow(dead_code)]\npub mod vr {{"
     )
     .unwrap();
-    for v in &vars {
+    for v in vars {
         writeln!(
             rs,
             "    /// `{}`\n    pub const {}: u32 = {};",
@@ -525,6 +594,19 @@ fn main() {
     }
     writeln!(rs, "}}").unwrap();
 
+    rs
+}
+
+fn main() {
+    let src = "modelDescription.xml.in";
+    println!("cargo:rerun-if-changed={src}");
+    println!("cargo:rerun-if-changed=build.rs");
+    let text = std::fs::read_to_string(src).expect("cannot read modelDescription.xml.in");
+    let parsed = parse(&text);
+    check(&parsed);
+    let guid = guid_of(&text);
+    let xml = emit_model_description(&text, &parsed, &guid);
+    let rs = emit_table(&parsed, &guid, &xml);
     let out = PathBuf::from(std::env::var("OUT_DIR").unwrap());
     std::fs::write(out.join("variables.rs"), rs).unwrap();
     std::fs::write(out.join("modelDescription.xml"), xml).unwrap();

@@ -93,12 +93,28 @@ pub struct Variable {
     pub initial: Initial,
     /// Declared start value.
     pub start: Start,
+    /// Declared `min` of a Real (None if not declared).
+    pub min: Option<f64>,
+    /// Declared `max` of a Real (None if not declared).
+    pub max: Option<f64>,
     /// SI unit as declared (empty for non-Real).
     pub unit: &'static str,
     /// One-line description.
     pub description: &'static str,
     /// Position of this variable in its kind's value store (reals, integers, booleans, strings).
     pub slot: usize,
+}
+
+/// Capability flags modelDescription.xml declares for one interface (generated constants
+/// [`MODEL_EXCHANGE_CAPABILITIES`] and [`CO_SIMULATION_CAPABILITIES`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Capabilities {
+    /// `canGetAndSetFMUstate`.
+    pub can_get_and_set_fmu_state: bool,
+    /// `canSerializeFMUstate`.
+    pub can_serialize_fmu_state: bool,
+    /// `providesDirectionalDerivative`.
+    pub provides_directional_derivative: bool,
 }
 
 include!(concat!(env!("OUT_DIR"), "/variables.rs"));
