@@ -113,17 +113,19 @@ def _perturbed(point, how, name, sign):
     x, inputs, t = point
     x, inputs = x.copy(), dict(inputs)
     kind, key = how
+    h = sign * _step(name)
     if kind == "state":
-        x[key] += sign * STEP.get(name, STEP["state"])
+        x[key] += h
     elif kind == "input":
-        inputs[key] += sign * STEP[name]
+        inputs[key] += h
     else:
-        t += sign * STEP["time"]
+        t += h
     return x, inputs, t
 
 
-def _step(name, how):
-    return STEP.get(name, STEP["state"]) if how[0] == "state" else STEP[name if how[0] == "input" else "time"]
+def _step(name):
+    """The perturbation of known `name`: its own entry in STEP, else the one for states."""
+    return STEP.get(name, STEP["state"])
 
 
 def _slopes(probe, unknowns, knowns, points):
@@ -135,7 +137,7 @@ def _slopes(probe, unknowns, knowns, points):
         for name, how in knowns:
             up = probe.values(*_perturbed(point, how, name, +1), unknowns)
             down = probe.values(*_perturbed(point, how, name, -1), unknowns)
-            s_row[name] = (up - down) / (2 * _step(name, how))
+            s_row[name] = (up - down) / (2 * _step(name))
             c_row[name] = (up != base) | (down != base)
         slopes.append(s_row)
         changed.append(c_row)

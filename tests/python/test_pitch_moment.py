@@ -13,34 +13,20 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import reference
+
 from fmpy import simulate_fmu
 
 G = 9.81
-CAR = {"sprung_mass": 1700.0, "pitch_inertia": 2704.0, "unsprung_mass_front": 100.0,
-       "unsprung_mass_rear": 80.0, "spring_stiffness_front": 30000.0, "spring_stiffness_rear": 20000.0,
-       "damping_front": 750.0, "damping_rear": 750.0, "tire_stiffness_front": 200000.0,
-       "tire_stiffness_rear": 200000.0, "tire_damping_front": 125.0, "tire_damping_rear": 125.0,
-       "cg_to_front_axle": 1.6, "cg_to_rear_axle": 1.1}
 MOMENT = 2000.0  # N·m, nose up: the size of a 0.2 g launch through a 0.55 m CG height
 # The step response must have died out: tire loads within 1e-6 of M/L of the statics.
 RTOL = 1e-6
+CAR = reference.Params()  # the FMU's defaults (the paper's Table 1), from the test's reference
 
 
 def slowest_passive_decay_rate():
-    """−max Re(λ) (1/s) of the passive half-car, from its own M, C, K (DESIGN 3.1)."""
-    p = CAR
-    l1, l2 = p["cg_to_front_axle"], p["cg_to_rear_axle"]
-
-    def matrix(k1, k2, t1, t2):
-        return np.array([[k1 + k2, k1 * l1 - k2 * l2, -k1, -k2],
-                         [k1 * l1 - k2 * l2, k1 * l1 ** 2 + k2 * l2 ** 2, -k1 * l1, k2 * l2],
-                         [-k1, -k1 * l1, k1 + t1, 0.0],
-                         [-k2, k2 * l2, 0.0, k2 + t2]])
-    m = np.diag([p["sprung_mass"], p["pitch_inertia"], p["unsprung_mass_front"], p["unsprung_mass_rear"]])
-    k = matrix(p["spring_stiffness_front"], p["spring_stiffness_rear"],
-               p["tire_stiffness_front"], p["tire_stiffness_rear"])
-    c = matrix(p["damping_front"], p["damping_rear"], p["tire_damping_front"], p["tire_damping_rear"])
-    a = np.block([[np.zeros((4, 4)), np.eye(4)], [-np.linalg.solve(m, k), -np.linalg.solve(m, c)]])
+    """−max Re(λ) (1/s) of the passive half-car, from the independent reference's own A."""
+    a, _, _ = reference.Plant(CAR).relative_model()
     return -max(np.linalg.eigvals(a).real)
 
 
@@ -52,13 +38,13 @@ SETTLE = float(np.ceil(np.log(1e8) / slowest_passive_decay_rate()))
 
 @pytest.mark.parametrize("mode", [1, 2, 3], ids=["passive", "semi_active", "self_tuning"])
 def test_a_pitch_moment_moves_the_tire_loads_by_the_static_load_transfer(unzipped, mode):
-    wheelbase = CAR["cg_to_front_axle"] + CAR["cg_to_rear_axle"]
-    static_front = CAR["sprung_mass"] * G * CAR["cg_to_rear_axle"] / wheelbase + CAR["unsprung_mass_front"] * G
-    static_rear = CAR["sprung_mass"] * G * CAR["cg_to_front_axle"] / wheelbase + CAR["unsprung_mass_rear"] * G
+    wheelbase = CAR.cg_to_front_axle + CAR.cg_to_rear_axle
+    static_front = CAR.sprung_mass * G * CAR.cg_to_rear_axle / wheelbase + CAR.unsprung_mass_front * G
+    static_rear = CAR.sprung_mass * G * CAR.cg_to_front_axle / wheelbase + CAR.unsprung_mass_rear * G
     transfer = MOMENT / wheelbase
     # At standstill on the flat start of the road (the bump begins 1 m ahead).
     res = simulate_fmu(str(unzipped), fmi_type="CoSimulation", stop_time=SETTLE, output_interval=0.01,
-                       start_values={**CAR, "damper_mode": mode, "vehicle_speed": 0.0,
+                       start_values={"damper_mode": mode, "vehicle_speed": 0.0,
                                      "pitch_moment": MOMENT},
                        output=["tire_load_front", "tire_load_rear", "body_pitch", "distance_travelled"])
     assert res["distance_travelled"][-1] == 0.0
