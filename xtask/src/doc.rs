@@ -123,6 +123,20 @@ fn attributes(e: &BytesStart) -> Result<Vec<(String, String)>> {
     Ok(out)
 }
 
+/// Reads and parses the modelDescription.xml inside the .fmu archive `fmu`.
+pub fn read_fmu(fmu: &std::path::Path) -> Result<ModelInfo> {
+    use std::io::Read as _;
+    let archive =
+        std::fs::File::open(fmu).map_err(|e| format!("cannot open {}: {e}", fmu.display()))?;
+    let mut zip = zip::ZipArchive::new(archive)
+        .map_err(|e| format!("{} is not a zip archive: {e}", fmu.display()))?;
+    let mut xml = String::new();
+    zip.by_name("modelDescription.xml")
+        .map_err(|e| format!("{}: no modelDescription.xml ({e})", fmu.display()))?
+        .read_to_string(&mut xml)?;
+    parse(&xml).map_err(|e| format!("{}: {e}", fmu.display()).into())
+}
+
 /// Parses a modelDescription.xml text.
 pub fn parse(xml: &str) -> Result<ModelInfo> {
     let mut info = ModelInfo::default();

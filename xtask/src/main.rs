@@ -12,6 +12,7 @@ mod fuzz;
 mod report;
 mod runner;
 mod sanitize;
+mod sweep;
 mod test;
 mod win64;
 mod wine;
@@ -40,6 +41,11 @@ tasks:
          (figures as PNG and SVG, metrics.csv, series/)
   bench  ns and callgrind instructions per fmi2DoStep(1 ms), as ratios to a baseline
          measured in the same run (`cargo xtask bench --callgrind` for instruction counts)
+  sweep [--set NAME=a,b,c | NAME=start:stop:step]... [--stop-time S] [--step S] [--out DIR]
+         [--threads N] [--fmu PATH] [--bench]
+         every combination of the given parameter/input values through the .fmu (one FMU
+         instance per core), one row of metrics per run in target/sweep/metrics.csv;
+         `--bench` times the 10,000-run grid (`cargo xtask sweep --help` for details)
   fuzz [SECONDS]  each cargo-fuzz target for SECONDS (default 45) on the committed corpus
   sanitize  valgrind memcheck: FMPy CS+ME 1 s and the importer tests
   wine   build the .fmu, then run the Rust tests for x86_64-pc-windows-gnu under Wine on its
@@ -72,6 +78,7 @@ fn main() -> ExitCode {
             Some(Ok(seconds)) => fuzz::run(&root, seconds),
             Some(Err(_)) => Err(format!("fuzz takes seconds per target, not `{}`", args[1]).into()),
         },
+        Some("sweep") => sweep::run(&root, &args[1..]),
         Some("bench") => bench::run(&root, &args[1..]),
         Some("-h" | "--help" | "help") => {
             println!("{USAGE}");

@@ -104,6 +104,8 @@ pub struct MetricDef {
     pub label: &'static str,
     /// SI unit as shown.
     pub unit: &'static str,
+    /// The recorded outputs `compute` reads (a run must record at least these).
+    pub signals: &'static [&'static str],
     /// Computes the figure from a run.
     pub compute: fn(&Series) -> f64,
 }
@@ -117,42 +119,49 @@ pub const METRICS: [MetricDef; N_METRICS] = [
         key: "peak_heave_acceleration",
         label: "peak |body heave acc.|",
         unit: "m/s²",
+        signals: &["body_heave_acceleration"],
         compute: |s| peak(s.column("body_heave_acceleration")),
     },
     MetricDef {
         key: "rms_heave_acceleration",
         label: "RMS body heave acc.",
         unit: "m/s²",
+        signals: &["body_heave_acceleration"],
         compute: |s| rms(s.column("body_heave_acceleration")),
     },
     MetricDef {
         key: "peak_pitch_acceleration",
         label: "peak |body pitch acc.|",
         unit: "rad/s²",
+        signals: &["body_pitch_acceleration"],
         compute: |s| peak(s.column("body_pitch_acceleration")),
     },
     MetricDef {
         key: "rms_pitch_acceleration",
         label: "RMS body pitch acc.",
         unit: "rad/s²",
+        signals: &["body_pitch_acceleration"],
         compute: |s| rms(s.column("body_pitch_acceleration")),
     },
     MetricDef {
         key: "weighted_rms_heave_acceleration",
         label: "ISO 2631 Wk-weighted RMS heave acc.",
         unit: "m/s²",
+        signals: &["weighted_rms_heave_acceleration"],
         compute: |s| final_value(s, "weighted_rms_heave_acceleration"),
     },
     MetricDef {
         key: "vibration_dose_value",
         label: "VDV",
         unit: "m/s^1.75",
+        signals: &["vibration_dose_value"],
         compute: |s| final_value(s, "vibration_dose_value"),
     },
     MetricDef {
         key: "peak_suspension_travel",
         label: "peak |suspension travel|",
         unit: "m",
+        signals: &["suspension_deflection_front", "suspension_deflection_rear"],
         compute: |s| {
             peak_of_both(
                 s,
@@ -165,36 +174,47 @@ pub const METRICS: [MetricDef; N_METRICS] = [
         key: "peak_tire_force_ratio",
         label: "peak |dyn. tire force| / static load",
         unit: "-",
+        signals: &[
+            "tire_force_front",
+            "tire_force_rear",
+            "tire_load_front",
+            "tire_load_rear",
+        ],
         compute: tire_force_ratio,
     },
     MetricDef {
         key: "settling_time_heave",
         label: "settling time of body heave (2 %)",
         unit: "s",
+        signals: &["body_heave"],
         compute: |s| settling_time(&s.time, s.column("body_heave"), 0.02),
     },
     MetricDef {
         key: "peak_actuator_force",
         label: "peak |actuator force|",
         unit: "N",
+        signals: &["actuator_force_front", "actuator_force_rear"],
         compute: |s| peak_of_both(s, "actuator_force_front", "actuator_force_rear"),
     },
     MetricDef {
         key: "peak_wheel_displacement_front",
         label: "peak |front wheel displ.|",
         unit: "m",
+        signals: &["wheel_displacement_front"],
         compute: |s| peak(s.column("wheel_displacement_front")),
     },
     MetricDef {
         key: "peak_wheel_displacement_rear",
         label: "peak |rear wheel displ.|",
         unit: "m",
+        signals: &["wheel_displacement_rear"],
         compute: |s| peak(s.column("wheel_displacement_rear")),
     },
     MetricDef {
         key: "lift_off_time",
         label: "time with a tire load < 0",
         unit: "s",
+        signals: &["tire_load_front", "tire_load_rear"],
         compute: lift_off_time,
     },
 ];
@@ -700,6 +720,22 @@ mod tests {
         // peak 1, band 0.02: the last sample above 0.02 in magnitude is -0.05 at t = 2.
         assert_eq!(settling_time(&t, &[0.0, 1.0, -0.05, 0.01, 0.0], 0.02), 2.0);
         assert_eq!(settling_time(&t, &[0.0; 5], 0.02), 0.0);
+    }
+
+    #[test]
+    fn every_metric_needs_only_the_signals_it_declares() {
+        // A run that recorded only a metric's declared signals: a column it reads but does not
+        // declare would panic in Series::column (a sweep records only the declared ones).
+        for m in &METRICS {
+            let s = Series {
+                time: vec![0.0, 1.0, 2.0],
+                names: m.signals.to_vec(),
+                columns: m.signals.iter().map(|_| vec![-1.0, 3.0, 2.0]).collect(),
+            };
+            let v = std::panic::catch_unwind(|| (m.compute)(&s))
+                .unwrap_or_else(|_| panic!("{} reads a signal it does not declare", m.key));
+            assert!(!v.is_nan(), "{}: NaN from its own signals", m.key);
+        }
     }
 
     #[test]

@@ -104,6 +104,27 @@ impl Series {
     }
 }
 
+/// A value a run sets before initialisation, by the variable's FMI type.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Value {
+    /// An FMI `Real`, set with fmi2SetReal.
+    Real(f64),
+    /// An FMI `Integer`, set with fmi2SetInteger.
+    Integer(i32),
+}
+
+/// One start value of a run: a value reference and what to set it to.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Start {
+    /// Value reference of the parameter or input.
+    pub vr: u32,
+    /// The value, typed as the variable is.
+    pub value: Value,
+}
+
+/// The Co-Simulation instance type of the importer.
+pub type Instance = fmi::fmi2::instance::InstanceCS;
+
 /// An extracted .fmu with the value references the runs need.
 pub struct Runner {
     import: Fmi2Import,
@@ -114,8 +135,19 @@ pub struct Runner {
 }
 
 impl Runner {
-    /// Extracts the .fmu once and looks up every value reference by name.
+    /// Extracts the .fmu once and looks up every value reference by name; records
+    /// [`SIGNALS`] and those of [`OPTIONAL_SIGNALS`] the FMU has.
     pub fn new(fmu: &Path) -> Result<Self> {
+        Self::recording(fmu, &SIGNALS, &OPTIONAL_SIGNALS)
+    }
+
+    /// Like [`Runner::new`], recording only `signals` (each must exist) and those of
+    /// `optional` the FMU has.
+    pub fn recording(
+        fmu: &Path,
+        signals: &[&'static str],
+        optional: &[&'static str],
+    ) -> Result<Self> {
         let import: Fmi2Import = fmi::import::from_path(fmu)
             .map_err(|e| format!("cannot import {}: {e}", fmu.display()))?;
         let md = import.model_description();
@@ -124,9 +156,9 @@ impl Runner {
                 .map(|v| v.value_reference)
                 .map_err(|e| format!("{}: {e}", fmu.display()).into())
         };
-        let mut names: Vec<&'static str> = SIGNALS.to_vec();
+        let mut names: Vec<&'static str> = signals.to_vec();
         names.extend(
-            OPTIONAL_SIGNALS
+            optional
                 .iter()
                 .filter(|n| md.model_variable_by_name(n).is_ok()),
         );
@@ -140,37 +172,74 @@ impl Runner {
         })
     }
 
-    /// Runs one case in Co-Simulation and returns the outputs at every communication point.
+    /// A fresh Co-Simulation instance called `name` (logging on, so errors reach stderr).
+    pub fn instantiate(&self, name: &str) -> Result<Instance> {
+        self.import
+            .instantiate_cs(name, false, true)
+            .map_err(|e| format!("{name}: fmi2Instantiate failed: {e}").into())
+    }
+
+    /// Runs one case in Co-Simulation on a fresh instance and returns the outputs at every
+    /// communication point.
     pub fn run(&self, case: &Case) -> Result<Series> {
-        if !(case.step > 0.0 && case.stop_time > 0.0) {
-            return Err(format!("bad case {case:?}: step and stop time must be > 0").into());
-        }
         let label = format!("{} at {:.1} m/s", case.mode.name(), case.speed);
+        let mut inst = self.instantiate(case.mode.name())?;
+        let starts = [
+            Start {
+                vr: self.damper_mode,
+                value: Value::Integer(case.mode as i32),
+            },
+            Start {
+                vr: self.vehicle_speed,
+                value: Value::Real(case.speed),
+            },
+        ];
+        self.simulate(&mut inst, &label, &starts, case.stop_time, case.step)
+    }
+
+    /// Runs `inst` (freshly instantiated or reset) from 0 to `stop_time` in steps of `step`
+    /// (s), setting `starts` in their order before fmi2SetupExperiment, and returns the
+    /// outputs at every communication point. `label` names the run in errors.
+    pub fn simulate(
+        &self,
+        inst: &mut Instance,
+        label: &str,
+        starts: &[Start],
+        stop_time: f64,
+        step: f64,
+    ) -> Result<Series> {
+        if !(step > 0.0 && stop_time > 0.0) {
+            return Err(
+                format!("{label}: step {step} s and stop time {stop_time} s must be > 0").into(),
+            );
+        }
         let ctx = |what: &str, t: f64, e: fmi::fmi2::Fmi2Error| -> crate::Error {
             format!("{label}: {what} at t = {t} s returned {e:?}").into()
         };
-        let mut inst = self
-            .import
-            .instantiate_cs(case.mode.name(), false, true)
-            .map_err(|e| format!("{label}: fmi2Instantiate failed: {e}"))?;
-        inst.set_integer(&[self.damper_mode], &[case.mode as i32])
-            .map_err(|e| ctx("fmi2SetInteger(damper_mode)", 0.0, e))?;
-        inst.set_real(&[self.vehicle_speed], &[case.speed])
-            .map_err(|e| ctx("fmi2SetReal(vehicle_speed)", 0.0, e))?;
+        for s in starts {
+            match s.value {
+                Value::Integer(v) => inst
+                    .set_integer(&[s.vr], &[v])
+                    .map_err(|e| ctx(&format!("fmi2SetInteger(vr {})", s.vr), 0.0, e))?,
+                Value::Real(v) => inst
+                    .set_real(&[s.vr], &[v])
+                    .map_err(|e| ctx(&format!("fmi2SetReal(vr {})", s.vr), 0.0, e))?,
+            };
+        }
         // FmiInstance's version also calls fmi2SetupExperiment with the stop time.
-        FmiInstance::enter_initialization_mode(&mut inst, None, 0.0, Some(case.stop_time))
+        FmiInstance::enter_initialization_mode(inst, None, 0.0, Some(stop_time))
             .map_err(|e| ctx("fmi2EnterInitializationMode", 0.0, e))?;
-        Common::exit_initialization_mode(&mut inst)
+        Common::exit_initialization_mode(inst)
             .map_err(|e| ctx("fmi2ExitInitializationMode", 0.0, e))?;
 
-        let n = (case.stop_time / case.step).round().max(1.0) as usize;
+        let n = steps(stop_time, step);
         let mut series = Series {
             time: Vec::with_capacity(n + 1),
             names: self.names.clone(),
             columns: vec![Vec::with_capacity(n + 1); self.names.len()],
         };
         let mut values = vec![0.0; self.outputs.len()];
-        let mut record = |inst: &mut fmi::fmi2::instance::InstanceCS, t: f64| -> Result<()> {
+        let mut record = |inst: &mut Instance, t: f64| -> Result<()> {
             inst.get_real(&self.outputs, &mut values)
                 .map_err(|e| ctx("fmi2GetReal", t, e))?;
             series.time.push(t);
@@ -179,18 +248,30 @@ impl Runner {
             }
             Ok(())
         };
-        record(&mut inst, 0.0)?;
-        // Points computed from k, not accumulated, so the last step lands exactly on stop_time.
-        let point = |k: usize| case.stop_time * k as f64 / n as f64;
+        record(inst, 0.0)?;
         for k in 0..n {
-            let (t, t_next) = (point(k), point(k + 1));
+            let (t, t_next) = (
+                communication_point(stop_time, n, k),
+                communication_point(stop_time, n, k + 1),
+            );
             inst.do_step(t, t_next - t, true)
                 .map_err(|e| ctx("fmi2DoStep", t, e))?;
-            record(&mut inst, t_next)?;
+            record(inst, t_next)?;
         }
-        Common::terminate(&mut inst).map_err(|e| ctx("fmi2Terminate", case.stop_time, e))?;
+        Common::terminate(inst).map_err(|e| ctx("fmi2Terminate", stop_time, e))?;
         Ok(series)
     }
+}
+
+/// Number of communication steps of a run of `stop_time` s at about `step` s (at least one).
+pub fn steps(stop_time: f64, step: f64) -> usize {
+    (stop_time / step).round().max(1.0) as usize
+}
+
+/// Communication point `k` of `n` up to `stop_time` (s): computed from k, not accumulated, so
+/// the last step lands exactly on stop_time (sweep/fmpy_run.py computes the same).
+pub fn communication_point(stop_time: f64, n: usize, k: usize) -> f64 {
+    stop_time * k as f64 / n as f64
 }
 
 // The sweep shares one Runner between threads (each makes its own instance): keep it Sync.

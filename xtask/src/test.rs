@@ -203,6 +203,13 @@ const STAGES: &[(&str, StageFn)] = &[
             .env("HALFCAR_FMU", ctx.fmu()?);
         cmd::run_in(&mut c, root)
     }),
+    ("xtask sweep tests", |root, ctx| {
+        // `cargo xtask sweep` against the packaged .fmu: rows equal single importer runs.
+        let mut c = cmd::cargo();
+        c.args(["test", "-p", "xtask", "sweep", "--", "--ignored"])
+            .env("HALFCAR_FMU", ctx.fmu()?);
+        cmd::run_in(&mut c, root)
+    }),
     ("windows tests (wine)", |root, ctx| {
         // The same Rust tests, built for win64 and run under Wine on the .fmu's DLL.
         crate::wine::run(root, ctx.fmu()?)

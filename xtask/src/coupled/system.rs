@@ -4,8 +4,6 @@
 
 use crate::Result;
 use crate::doc::{self, ModelInfo, UnitDef, Variable};
-use std::fs;
-use std::io::Read as _;
 use std::path::Path;
 
 /// Instance name of the half-car in both system files.
@@ -46,15 +44,7 @@ impl Component {
             .ok_or_else(|| format!("{} has no file name", fmu.display()))?
             .to_string_lossy()
             .into_owned();
-        let archive =
-            fs::File::open(fmu).map_err(|e| format!("cannot open {}: {e}", fmu.display()))?;
-        let mut zip = zip::ZipArchive::new(archive)
-            .map_err(|e| format!("{} is not a zip archive: {e}", fmu.display()))?;
-        let mut xml = String::new();
-        zip.by_name("modelDescription.xml")
-            .map_err(|e| format!("{}: no modelDescription.xml ({e})", fmu.display()))?
-            .read_to_string(&mut xml)?;
-        let info = doc::parse(&xml).map_err(|e| format!("{}: {e}", fmu.display()))?;
+        let info = doc::read_fmu(fmu)?;
         if info.co_simulation.is_none() {
             return Err(format!(
                 "{} offers no Co-Simulation: masters cannot step it",
