@@ -214,8 +214,16 @@ impl Runner {
             );
         }
         let ctx = |what: &str, t: f64, e: fmi::fmi2::Fmi2Error| -> crate::Error {
-            format!("{label}: {what} at t = {t} s returned {e:?}").into()
+            let why = take_fmu_messages();
+            let why = if why.is_empty() {
+                String::new()
+            } else {
+                format!(" ({})", why.join("; "))
+            };
+            format!("{label}: {what} at t = {t} s returned {e:?}{why}").into()
         };
+        // Only this run's messages may explain its error.
+        take_fmu_messages();
         for s in starts {
             match s.value {
                 Value::Integer(v) => inst
@@ -291,6 +299,15 @@ impl log::Log for StderrLogger {
     fn log(&self, record: &log::Record) {
         if self.enabled(record.metadata()) {
             eprintln!("[{} {}] {}", record.target(), record.level(), record.args());
+            // The FMU logs from inside the FMI call, on the calling thread: keep the message
+            // there so the caller's error can say why.
+            let text = record.args().to_string();
+            FMU_MESSAGES.with_borrow_mut(|m| {
+                if m.len() == KEPT_MESSAGES {
+                    m.remove(0);
+                }
+                m.push(text);
+            });
         }
     }
 
@@ -298,6 +315,19 @@ impl log::Log for StderrLogger {
 }
 
 static LOGGER: StderrLogger = StderrLogger;
+
+/// Most FMU messages kept per thread between two [`take_fmu_messages`].
+const KEPT_MESSAGES: usize = 4;
+
+thread_local! {
+    /// The FMU's latest warnings and errors on this thread (with [`init_logging`] only).
+    static FMU_MESSAGES: std::cell::RefCell<Vec<String>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// The FMU's warnings and errors logged on this thread since the last call, oldest first.
+pub fn take_fmu_messages() -> Vec<String> {
+    FMU_MESSAGES.with_borrow_mut(std::mem::take)
+}
 
 /// Routes FMU log messages to stderr; call once before instantiating.
 pub fn init_logging() {

@@ -280,15 +280,8 @@ fn single_run(fmu: &std::path::Path, mode: i32, speed: f64, stop: f64, step: f64
     let import: Fmi2Import = fmi::import::from_path(fmu).unwrap();
     let md = import.model_description();
     let vr = |n: &str| md.model_variable_by_name(n).unwrap().value_reference;
-    let names = [
-        "body_heave_acceleration",
-        "body_pitch_acceleration",
-        "weighted_rms_heave_acceleration",
-        "vibration_dose_value",
-        "suspension_deflection_front",
-        "suspension_deflection_rear",
-        "body_heave",
-    ];
+    // Whatever the sweep records; the figures below pick their columns by name.
+    let names = metrics::signals();
     let outputs: Vec<u32> = names.iter().map(|n| vr(n)).collect();
     let mut cs = import.instantiate_cs("single", false, false).unwrap();
     cs.set_integer(&[vr("damper_mode")], &[mode]).unwrap();
@@ -316,20 +309,21 @@ fn single_run(fmu: &std::path::Path, mode: i32, speed: f64, stop: f64, step: f64
     // The figures, each written out here from its definition in the demo's metrics.csv.
     let peak = |x: &[f64]| x.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
     let rms = |x: &[f64]| (x.iter().map(|v| v * v).sum::<f64>() / x.len() as f64).sqrt();
-    let heave = &cols[6];
+    let col = |n: &str| &cols[names.iter().position(|m| *m == n).unwrap()][..];
+    let heave = col("body_heave");
     let band = 0.02 * peak(heave);
     let settle = heave
         .iter()
         .rposition(|v| v.abs() > band)
         .map_or(0.0, |i| time[i]);
     vec![
-        peak(&cols[0]),
-        rms(&cols[0]),
-        peak(&cols[1]),
-        rms(&cols[1]),
-        *cols[2].last().unwrap(),
-        *cols[3].last().unwrap(),
-        peak(&cols[4]).max(peak(&cols[5])),
+        peak(col("body_heave_acceleration")),
+        rms(col("body_heave_acceleration")),
+        peak(col("body_pitch_acceleration")),
+        rms(col("body_pitch_acceleration")),
+        *col("weighted_rms_heave_acceleration").last().unwrap(),
+        *col("vibration_dose_value").last().unwrap(),
+        peak(col("suspension_deflection_front")).max(peak(col("suspension_deflection_rear"))),
         settle,
     ]
 }
@@ -377,6 +371,7 @@ fn sweep_failed_run_is_a_row_not_a_crash() {
     let fmu = fmu_path();
     let settings = vec![grid::parse_setting("unsprung_mass_front=0,100").unwrap()];
     let g = grid::build(&settings, &doc::read_fmu(&fmu).unwrap()).unwrap();
+    crate::runner::init_logging(); // the FMU's reason reaches the error through the logger
     let runner = Runner::recording(&fmu, &metrics::signals(), &[]).unwrap();
     let timing = worker::Timing {
         stop_time: 0.2,
@@ -387,7 +382,9 @@ fn sweep_failed_run_is_a_row_not_a_crash() {
         .as_ref()
         .expect_err("a wheel without mass is refused");
     assert!(
-        e.contains("unsprung_mass_front=0") && e.contains("fmi2ExitInitializationMode"),
+        e.contains("unsprung_mass_front=0")
+            && e.contains("fmi2ExitInitializationMode")
+            && e.contains("unsprung_mass_front = 0 is invalid"),
         "{e}"
     );
     let ok = outcomes[1]
