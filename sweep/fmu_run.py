@@ -74,22 +74,21 @@ class Instance:
         fmu.exitInitializationMode()
         n = grid.steps(stop_time, step)
         outputs, values, count = self.outputs, self.values, len(metrics.SIGNALS)
-        columns = [[] for _ in metrics.SIGNALS]
-        time = []
-
-        def record(t):
-            fmu.fmi2GetReal(c, outputs, count, values)
-            time.append(t)
-            for col, v in zip(columns, values):
-                col.append(v)
-
-        record(0.0)
+        get_real, do_step = fmu.fmi2GetReal, fmu.fmi2DoStep
+        # One flat list of every sample, split into columns at the end: the loop is the
+        # Python side's cost, so it does as little as it can.
+        samples: list[float] = []
+        get_real(c, outputs, count, values)
+        samples.extend(values)
         for k in range(n):
             t, t_next = stop_time * k / n, stop_time * (k + 1) / n
-            fmu.fmi2DoStep(c, t, t_next - t, fmi2True)
-            record(t_next)
+            do_step(c, t, t_next - t, fmi2True)
+            get_real(c, outputs, count, values)
+            samples.extend(values)
         fmu.terminate()
-        return metrics.compute(time, dict(zip(metrics.SIGNALS, columns)))
+        time = [stop_time * k / n for k in range(n + 1)]
+        columns = {name: samples[j::count] for j, name in enumerate(metrics.SIGNALS)}
+        return metrics.compute(time, columns)
 
     def run_or_error(self, axes, i, point, stop_time, step):
         """(metrics, None) or (None, error text) for run i; the instance is reset after a

@@ -89,9 +89,6 @@ pub fn parse(args: &[String]) -> Result<Options> {
             o.bench = true;
             continue;
         }
-        if flag == "-h" || flag == "--help" {
-            return Err(USAGE.into());
-        }
         let value = it
             .next()
             .ok_or_else(|| format!("{flag} needs a value\n\n{USAGE}"))?;

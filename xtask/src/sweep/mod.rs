@@ -25,6 +25,10 @@ const BENCH_TARGET_S: f64 = 20.0;
 
 /// Runs `cargo xtask sweep` with the arguments after `sweep`.
 pub fn run(root: &Path, args: &[String]) -> Result<()> {
+    if args.iter().any(|a| a == "-h" || a == "--help") {
+        println!("{}", cli::USAGE);
+        return Ok(());
+    }
     let opts = cli::parse(args)?;
     let fmu = match &opts.fmu {
         Some(p) if p.is_file() => p.clone(),
@@ -36,12 +40,16 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
         Some(d) => d.clone(),
         None => default_out_dir(root, &fmu, opts.bench),
     };
-    let threads = opts.threads.unwrap_or_else(|| {
-        std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
-    });
+    let total = grid.len();
+    // No more threads than runs (the summary reports the threads that ran).
+    let threads = opts
+        .threads
+        .unwrap_or_else(|| {
+            std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+        })
+        .min(total);
     runner::init_logging();
     let runner = Runner::recording(&fmu, &metrics::signals(), &[])?;
-    let total = grid.len();
     println!(
         "xtask sweep: {total} runs of {} s at {} s steps through {} on {threads} threads",
         opts.stop_time,
@@ -67,8 +75,8 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
     );
     if opts.bench {
         println!(
-            "xtask sweep --bench: {total} runs in {wall:.2} s, {:.0} µs per run, {:.2} µs of a \
-             thread per step; DESIGN §7 target {BENCH_TARGET_S} s: {}",
+            "xtask sweep --bench: {total} runs in {wall:.2} s, {:.0} µs of wall time per run, \
+             {:.2} µs of a thread per step; DESIGN §7 target {BENCH_TARGET_S} s: {}",
             wall / total as f64 * 1e6,
             wall / (total * runner::steps(opts.stop_time, opts.step)) as f64 * 1e6 * threads as f64,
             if wall <= BENCH_TARGET_S {
