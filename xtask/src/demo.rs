@@ -7,17 +7,16 @@ pub(crate) mod plots;
 
 pub(crate) use html::STYLE;
 
-use crate::report::{self, Row, Sweep};
+use crate::report::{self, METRICS, Row, Sweep};
 use crate::runner::{Case, DamperMode, Runner, Series};
-use crate::{Result, fmu};
+use crate::sweep::grid::{self, Grid, Values};
+use crate::sweep::worker;
+use crate::{Result, doc, fmu};
 use plots::{Figure, Line, Mark, Panel};
 use plotters::style::RGBColor;
-use std::io::{IsTerminal, Write as _};
+use std::fs;
 use std::path::Path;
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
-use std::{fs, thread};
 
 /// The paper's speed, km/h.
 pub const SPEED_KMH: f64 = 40.0;
@@ -118,7 +117,7 @@ pub fn run(root: &Path) -> Result<()> {
 
     let speeds: Vec<f64> = SWEEP_KMH.map(f64::from).collect();
     let t = Instant::now();
-    let sweep = Sweep::new(sweep(&runner, &speeds)?);
+    let sweep = Sweep::new(sweep(&runner, &doc::read_fmu(&fmu)?, &speeds)?);
     let sweep_s = t.elapsed().as_secs_f64();
     let metrics_csv = report_dir.join("metrics.csv");
     sweep.write_csv(&metrics_csv)?;
@@ -161,70 +160,56 @@ pub fn run(root: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Runs every mode at every speed on [`THREADS`] threads and returns one row per run.
-fn sweep(runner: &Runner, speeds: &[f64]) -> Result<Vec<Row>> {
-    // Self-tuning runs cost the most; interleaving modes keeps both threads busy to the end.
-    let jobs: Vec<(f64, DamperMode)> = speeds
-        .iter()
-        .flat_map(|&v| DamperMode::ALL.map(|m| (v, m)))
-        .collect();
-    let total = jobs.len();
+/// Runs every mode at every speed on [`THREADS`] threads (the sweep's workers, each with its
+/// own FMU instance) and returns one row per run.
+fn sweep(runner: &Runner, md: &doc::ModelInfo, speeds: &[f64]) -> Result<Vec<Row>> {
+    // Speed slowest, mode fastest: self-tuning runs cost the most, and interleaving the modes
+    // keeps both threads busy to the end.
+    let grid = Grid {
+        axes: vec![
+            grid::axis(
+                md,
+                "vehicle_speed",
+                Values::Real(
+                    speeds
+                        .iter()
+                        .map(|v| case(DamperMode::Passive, *v).speed)
+                        .collect(),
+                ),
+            )?,
+            grid::axis(
+                md,
+                "damper_mode",
+                Values::Integer(DamperMode::ALL.iter().map(|m| *m as i32).collect()),
+            )?,
+        ],
+    };
     println!(
-        "\nxtask demo: sweep {:.0}-{:.0} km/h in 1 km/h steps, {total} runs of {STOP_TIME} s on \
+        "\nxtask demo: sweep {:.0}-{:.0} km/h in 1 km/h steps, {} runs of {STOP_TIME} s on \
          {THREADS} threads",
         speeds[0],
-        speeds[speeds.len() - 1]
+        speeds[speeds.len() - 1],
+        grid.len()
     );
-    let next = AtomicUsize::new(0);
-    let failed = AtomicBool::new(false);
-    let rows = Mutex::new(Vec::with_capacity(total));
-    let first_error: Mutex<Option<String>> = Mutex::new(None);
-    let tty = std::io::stdout().is_terminal();
-    let started = Instant::now();
-    thread::scope(|scope| {
-        for _ in 0..THREADS {
-            scope.spawn(|| {
-                while !failed.load(Ordering::Relaxed) {
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(&(v, mode)) = jobs.get(i) else { break };
-                    // Each run makes, uses and frees its own instance on this thread.
-                    match runner.run(&case(mode, v)) {
-                        Ok(s) => {
-                            let mut rows = rows.lock().expect("no thread panics holding it");
-                            rows.push(Row::from_series(v, mode, &s));
-                            progress(rows.len(), total, started, tty);
-                        }
-                        Err(e) => {
-                            failed.store(true, Ordering::Relaxed);
-                            first_error
-                                .lock()
-                                .expect("no thread panics holding it")
-                                .get_or_insert(e.to_string());
-                        }
-                    }
-                }
-            });
-        }
-    });
-    if let Some(e) = first_error.into_inner().expect("threads joined") {
-        return Err(format!("sweep failed: {e}").into());
-    }
-    if tty {
-        println!();
-    }
-    Ok(rows.into_inner().expect("threads joined"))
-}
-
-/// The sweep's progress: a line rewritten in place on a terminal, every 10 % in a log file.
-fn progress(done: usize, total: usize, started: Instant, tty: bool) {
-    let t = started.elapsed().as_secs_f64();
-    let eta = t / done as f64 * (total - done) as f64;
-    if tty {
-        print!("\r  sweep: {done:>3}/{total} runs, {t:5.1} s elapsed, ~{eta:4.1} s left ");
-        let _ = std::io::stdout().flush();
-    } else if done.is_multiple_of(total.div_ceil(10)) || done == total {
-        println!("  sweep: {done:>3}/{total} runs, {t:5.1} s elapsed, ~{eta:4.1} s left");
-    }
+    let timing = worker::Timing {
+        stop_time: STOP_TIME,
+        step: STEP,
+    };
+    let figures = |s: &Series| METRICS.map(|m| (m.compute)(s));
+    let outcomes = worker::run_all_with(runner, &grid, timing, THREADS, &figures);
+    let modes = DamperMode::ALL.len();
+    outcomes
+        .into_iter()
+        .enumerate()
+        .map(|(i, o)| {
+            let values = o.map_err(|e| format!("sweep failed: {e}"))?;
+            Ok(Row {
+                speed_kmh: speeds[i / modes],
+                mode: DamperMode::ALL[i % modes],
+                values,
+            })
+        })
+        .collect()
 }
 
 /// Curves of `signal` for each mode, scaled by `scale`.

@@ -312,6 +312,35 @@ fn check_bounds(v: &Variable, values: &[f64]) -> Result<()> {
     Ok(())
 }
 
+/// The axis of variable `name` of `md` over `values`: the variable settable, of the values'
+/// type, every value inside its declared bounds.
+pub fn axis(md: &ModelInfo, name: &str, values: Values) -> Result<Axis> {
+    let v = md
+        .variable(name)
+        .ok_or_else(|| format!("modelDescription.xml has no variable {name}"))?;
+    if let Some(why) = unsweepable(v) {
+        return Err(format!("--set {name}: {why}").into());
+    }
+    match &values {
+        Values::Integer(ints) if v.kind == "Integer" => {
+            check_bounds(v, &ints.iter().map(|&i| f64::from(i)).collect::<Vec<_>>())?
+        }
+        Values::Real(reals) if v.kind == "Real" => check_bounds(v, reals)?,
+        _ => return Err(format!("--set {name}: values of the wrong type for a {}", v.kind).into()),
+    }
+    let vr: u32 = v.value_reference.parse().map_err(|_| {
+        format!(
+            "modelDescription.xml: {} has a bad valueReference `{}`",
+            v.name, v.value_reference
+        )
+    })?;
+    Ok(Axis {
+        name: name.into(),
+        vr,
+        values,
+    })
+}
+
 /// The grid of `settings` on the model `md`: every name known and settable, typed values,
 /// inside the declared bounds, no name twice, at most [`MAX_RUNS`] runs.
 pub fn build(settings: &[Setting], md: &ModelInfo) -> Result<Grid> {
@@ -325,32 +354,19 @@ pub fn build(settings: &[Setting], md: &ModelInfo) -> Result<Grid> {
             )
             .into());
         };
+        // Before the values: `road_table=abc` is refused for its type, not for `abc`.
         if let Some(why) = unsweepable(v) {
             return Err(format!("--set {}: {why}", s.name).into());
         }
         if axes.iter().any(|a| a.name == s.name) {
             return Err(format!("--set {}: given twice", s.name).into());
         }
-        let vr: u32 = v.value_reference.parse().map_err(|_| {
-            format!(
-                "modelDescription.xml: {} has a bad valueReference `{}`",
-                v.name, v.value_reference
-            )
-        })?;
         let values = if v.kind == "Integer" {
-            let ints = integer_values(&s.name, &s.spec)?;
-            check_bounds(v, &ints.iter().map(|&i| f64::from(i)).collect::<Vec<_>>())?;
-            Values::Integer(ints)
+            Values::Integer(integer_values(&s.name, &s.spec)?)
         } else {
-            let reals = real_values(&s.name, &s.spec)?;
-            check_bounds(v, &reals)?;
-            Values::Real(reals)
+            Values::Real(real_values(&s.name, &s.spec)?)
         };
-        axes.push(Axis {
-            name: s.name.clone(),
-            vr,
-            values,
-        });
+        axes.push(axis(md, &s.name, values)?);
     }
     let runs = axes
         .iter()

@@ -4,7 +4,7 @@
 
 use super::grid::Grid;
 use super::metrics;
-use crate::runner::{Instance, Runner};
+use crate::runner::{Instance, Runner, Series};
 use std::io::{IsTerminal, Write as _};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc;
@@ -20,43 +20,55 @@ pub struct Timing {
     pub step: f64,
 }
 
-/// The metrics of one run in [`metrics::KEYS`] order, or why it failed.
-pub type Outcome = std::result::Result<Vec<f64>, String>;
+/// What was computed from one run, or why it failed.
+pub type Outcome<T = Vec<f64>> = std::result::Result<T, String>;
 
 /// Shortest interval between two progress lines on a terminal.
 const TTY_EVERY: Duration = Duration::from_millis(250);
 /// Shortest interval between two progress lines in a log file.
 const LOG_EVERY: Duration = Duration::from_secs(10);
 
-/// One run on `inst` (a fresh or reset instance): its metrics or the FMU's error.
-fn run_one(runner: &Runner, inst: &mut Instance, grid: &Grid, i: usize, t: Timing) -> Outcome {
+/// One run on `inst` (a fresh or reset instance): `figures` of its outputs or the FMU's error.
+fn run_one<T>(
+    runner: &Runner,
+    inst: &mut Instance,
+    grid: &Grid,
+    i: usize,
+    t: Timing,
+    figures: &(dyn Fn(&Series) -> T + Sync),
+) -> Outcome<T> {
     let label = grid.describe(i);
     runner
         .simulate(inst, &label, &grid.starts(i), t.stop_time, t.step)
-        .map(|s| metrics::compute(&s))
+        .map(|s| figures(&s))
         .map_err(|e| e.to_string())
 }
 
-/// The work of one thread: runs taken from `next` until none are left, sent with their index.
-fn work(
-    runner: &Runner,
-    grid: &Grid,
+/// What one thread works on.
+struct Job<'a, T> {
+    runner: &'a Runner,
+    grid: &'a Grid,
     timing: Timing,
-    next: &AtomicUsize,
-    id: usize,
-    done: mpsc::Sender<(usize, Outcome)>,
-) {
-    let total = grid.len();
+    figures: &'a (dyn Fn(&Series) -> T + Sync),
+    next: &'a AtomicUsize,
+}
+
+/// The work of one thread: runs taken from `next` until none are left, sent with their index.
+fn work<T>(job: &Job<T>, id: usize, done: mpsc::Sender<(usize, Outcome<T>)>) {
+    let total = job.grid.len();
     let name = format!("sweep_worker_{id}");
     let mut inst: Option<Instance> = None;
     loop {
-        let i = next.fetch_add(1, Ordering::Relaxed);
+        let i = job.next.fetch_add(1, Ordering::Relaxed);
         if i >= total {
             return;
         }
-        let outcome = match inst.take().map_or_else(|| runner.instantiate(&name), Ok) {
+        let outcome = match inst
+            .take()
+            .map_or_else(|| job.runner.instantiate(&name), Ok)
+        {
             Ok(mut fresh) => {
-                let outcome = run_one(runner, &mut fresh, grid, i, timing);
+                let outcome = run_one(job.runner, &mut fresh, job.grid, i, job.timing, job.figures);
                 // fmi2Reset returns the instance to its just-instantiated state; after a failed
                 // run (or a failed reset) the instance is dropped and the next run makes a new one.
                 if outcome.is_ok() && fmi::traits::FmiInstance::reset(&mut fresh).is_ok() {
@@ -87,19 +99,39 @@ fn progress_line(done: usize, total: usize, failed: usize, started: Instant) -> 
     )
 }
 
-/// Runs every point of `grid` on `threads` threads; returns the outcomes in grid order.
+/// Runs every point of `grid` on `threads` threads; returns the sweep metrics
+/// ([`metrics::KEYS`]) of each run in grid order.
 pub fn run_all(runner: &Runner, grid: &Grid, timing: Timing, threads: usize) -> Vec<Outcome> {
+    run_all_with(runner, grid, timing, threads, &metrics::compute)
+}
+
+/// Runs every point of `grid` on `threads` threads; returns `figures` of each run's outputs in
+/// grid order.
+pub fn run_all_with<T: Send>(
+    runner: &Runner,
+    grid: &Grid,
+    timing: Timing,
+    threads: usize,
+    figures: &(dyn Fn(&Series) -> T + Sync),
+) -> Vec<Outcome<T>> {
     let total = grid.len();
     let next = AtomicUsize::new(0);
-    let mut outcomes: Vec<Option<Outcome>> = vec![None; total];
+    let mut outcomes: Vec<Option<Outcome<T>>> = (0..total).map(|_| None).collect();
     let tty = std::io::stderr().is_terminal();
     let every = if tty { TTY_EVERY } else { LOG_EVERY };
     let started = Instant::now();
+    let job = Job {
+        runner,
+        grid,
+        timing,
+        figures,
+        next: &next,
+    };
     thread::scope(|scope| {
         let (tx, rx) = mpsc::channel();
         for id in 0..threads.max(1) {
-            let (tx, next) = (tx.clone(), &next);
-            scope.spawn(move || work(runner, grid, timing, next, id, tx));
+            let (tx, job) = (tx.clone(), &job);
+            scope.spawn(move || work(job, id, tx));
         }
         // Only the workers hold senders now: the channel closes when the last one is done.
         drop(tx);
