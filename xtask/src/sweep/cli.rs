@@ -40,7 +40,7 @@ const WHOLE_STEPS: f64 = 1e-9;
 pub struct Options {
     /// The `--set` arguments in order.
     pub settings: Vec<Setting>,
-    /// Length and step of every run.
+    /// Simulated time of each run, s.
     pub stop_time: f64,
     /// Communication step, s.
     pub step: f64,
