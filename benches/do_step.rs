@@ -7,9 +7,9 @@
 //! `valgrind --tool=callgrind` instruction counts (run it with N + 1 and 1 steps and divide the
 //! difference by N).
 
-use halfcar_fmu::model::damper::PreviewController;
 use halfcar_fmu::model::halfcar::HalfCar;
 use halfcar_fmu::model::params::VehicleParams;
+use halfcar_fmu::model::preview::PreviewController;
 use halfcar_fmu::model::road::Road;
 use halfcar_fmu::model::{HalfCarModel, Model};
 use halfcar_fmu::variables::slot;

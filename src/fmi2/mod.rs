@@ -4,6 +4,7 @@
 
 pub mod exports;
 pub mod fmu_state;
+mod fmu_state_calls;
 pub mod instance;
 pub mod logger;
 pub mod resource;

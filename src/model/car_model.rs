@@ -3,9 +3,10 @@
 //! at their variables' slots, and computes every other output from the state on demand.
 
 use super::comfort::{COMFORT_STATES, WeightingFilter, rms_from_energy, vdv_from_dose};
-use super::damper::{self, DamperMode, PreviewController};
+use super::damper::{self, DamperMode};
 use super::halfcar::{Corners, Forces, HalfCar, MechState, RATE, RoadInput};
 use super::params::{self, ControlParams, VehicleParams};
+use super::preview::PreviewController;
 use super::road::Road;
 use super::stiffness::{self, StepLimit};
 use super::{Model, solver};

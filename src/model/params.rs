@@ -1,6 +1,5 @@
 //! Vehicle (paper Table 1), controller and road parameters, with validation.
 
-use super::damper::LqrWeights;
 use crate::number::num;
 use crate::variables::{Causality, Kind, N_REALS, VARIABLES, Variable, slot};
 
@@ -129,6 +128,45 @@ pub fn check_non_negative(name: &str, value: f64) -> Result<(), String> {
             "{name} = {} is invalid: it must be finite and >= 0",
             num(value)
         ))
+    }
+}
+
+/// LQR weights of DESIGN §3.3.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LqrWeights {
+    /// qa on z̈², s⁴/m².
+    pub heave_acceleration: f64,
+    /// qp on θ̈², s⁴/rad².
+    pub pitch_acceleration: f64,
+    /// qd on each d_i², 1/m².
+    pub suspension_deflection: f64,
+    /// qe on each e_i², 1/m².
+    pub tire_deflection: f64,
+    /// r on each u_i², 1/N².
+    pub actuator_force: f64,
+}
+
+impl Default for LqrWeights {
+    fn default() -> Self {
+        Self {
+            heave_acceleration: 1.0,
+            pitch_acceleration: 1.0,
+            suspension_deflection: 100.0,
+            tire_deflection: 300.0,
+            actuator_force: 3e-8,
+        }
+    }
+}
+
+impl LqrWeights {
+    /// Err naming the FMU parameter unless qa, qp, qd, qe are finite and ≥ 0 and r is finite
+    /// and > 0.
+    pub fn validate(&self) -> Result<(), String> {
+        check_non_negative("weight_heave_acceleration", self.heave_acceleration)?;
+        check_non_negative("weight_pitch_acceleration", self.pitch_acceleration)?;
+        check_non_negative("weight_suspension_deflection", self.suspension_deflection)?;
+        check_non_negative("weight_tire_deflection", self.tire_deflection)?;
+        check_positive("weight_actuator_force", self.actuator_force)
     }
 }
 

@@ -5,9 +5,10 @@
 //! wrote. The order of the values in the call does not matter.
 
 use super::{HalfCarModel, STATE_SLOTS, format_gain, substep_message};
-use crate::model::damper::{DamperMode, PreviewController};
+use crate::model::damper::DamperMode;
 use crate::model::halfcar::HalfCar;
 use crate::model::params;
+use crate::model::preview::PreviewController;
 use crate::model::stiffness;
 use crate::number::num;
 use crate::variables::{Causality, Variability, Variable, slot};

@@ -5,9 +5,9 @@
 //! substeps, or refused with the parameter to blame, before a step can diverge.
 
 use super::comfort::WeightingFilter;
-use super::damper::PreviewController;
 use super::halfcar::HalfCar;
 use super::params::{self, VehicleParams};
+use super::preview::PreviewController;
 use super::solver;
 use crate::number::num;
 use crate::variables::{Causality, Kind, N_REALS, Start, VARIABLES, Variable};
