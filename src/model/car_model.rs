@@ -2,12 +2,13 @@
 //! the value stores the variable table addresses, keeps the continuous states in the Real store
 //! at their variables' slots, and computes every other output from the state on demand.
 
-use super::comfort::{COMFORT_STATES, WeightingFilter, rms_from_energy, vdv_from_dose};
+use super::comfort::{COMFORT_STATES, WK_STATES, WeightingFilter, rms_from_energy, vdv_from_dose};
 use super::damper::{self, DamperMode};
 use super::halfcar::{Corners, Forces, HalfCar, MechState, RATE, RoadInput};
 use super::params::{self, ControlParams, VehicleParams};
 use super::preview::PreviewController;
 use super::road::Road;
+use super::stepper::{self, ExactPassive};
 use super::stiffness::{self, StepLimit};
 use super::{Model, solver};
 use crate::number::num;
@@ -96,6 +97,15 @@ const ROAD_AMPLIFICATION: f64 = 10.0;
 /// long before a car stands at 57°.
 const PITCH_BOUND: f64 = 1.0;
 
+/// Typical magnitudes of the states on the paper's 0.1 m bump: m, rad, m, m, m/s, rad/s, m/s,
+/// m/s, a few metres travelled, and ∫z̈²dt of order 1 m²/s³. The Wk filter states carry the
+/// unit of z̈ with unit DC gain per section (m/s², peaks of a few m/s² over the bump), and
+/// ∫a_w²dt, ∫a_w⁴dt reach about 1 m²/s³ and 10 m⁴/s⁷ there.
+const NOMINALS: [f64; N_STATES] = [
+    0.1, 0.05, 0.05, 0.05, 1.0, 0.5, 1.0, 1.0, 10.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0,
+    1.0, 10.0,
+];
+
 /// Number of event indicators: (enter, leave) the rough road for the front wheel, the rear
 /// wheel and the preview point.
 pub const N_EVENT_INDICATORS: usize = 6;
@@ -121,6 +131,8 @@ struct Plant {
     limit: StepLimit,
     /// Largest |displacement| (m) a step may end with ([`DISPLACEMENT_MARGIN`]).
     displacement_bound: f64,
+    /// The exact passive discretisation last used (derived data, see [`ExactPassive`]).
+    exact: ExactPassive,
 }
 
 /// One evaluation of the right-hand side with the intermediate quantities the outputs need.
@@ -153,6 +165,7 @@ impl Plant {
                 source: "",
             },
             displacement_bound: DISPLACEMENT_MARGIN,
+            exact: ExactPassive::default(),
         }
     }
 
@@ -209,6 +222,7 @@ impl Plant {
         self.car = HalfCar::new(vehicle);
         self.static_loads = vehicle.static_tire_loads();
         self.control = control;
+        self.exact.invalidate();
         // Wheelbase or preview distance may have changed: prepare the kernel again on next use.
         self.preview_speed = f64::NAN;
     }
@@ -251,6 +265,67 @@ impl Plant {
         }
         // The preparation may be partial: the next ensure_preview must look again.
         self.preview_speed = f64::NAN;
+    }
+
+    /// The state after an exact step of `h` s (see [`stepper`]), or None where the step needs
+    /// the RK4 substeps: another mode than passive, a ramping speed (`speed_rate` ≠ 0), or a
+    /// wheel crossing a road breakpoint within the step.
+    fn exact_step(
+        &mut self,
+        x: &[f64; N_STATES],
+        h: f64,
+        speed: f64,
+        moment: [f64; 2],
+        speed_rate: f64,
+    ) -> Option<[f64; N_STATES]> {
+        if self.mode != DamperMode::Passive || speed_rate != 0.0 {
+            return None;
+        }
+        let front = self.control.start_position + x[DISTANCE];
+        let wheels = [front, front - self.car.params.wheelbase()];
+        let travel = speed * h;
+        if wheels
+            .iter()
+            .any(|&p| self.crosses_breakpoint(p, p + travel))
+        {
+            return None;
+        }
+        let mut road = RoadInput::default();
+        for (i, &p) in wheels.iter().enumerate() {
+            let (y, slope) = road_ahead(&self.road, p);
+            road.height[i] = y;
+            road.rate[i] = speed * slope;
+        }
+        let mech: [f64; 8] = std::array::from_fn(|i| x[i]);
+        let wk: [f64; WK_STATES] = std::array::from_fn(|i| x[COMFORT + i]);
+        let e = self
+            .exact
+            .step(&self.car, &self.wk, h, speed, &mech, &wk, &road, moment);
+        let mut out = *x;
+        out[..8].copy_from_slice(&e.mech);
+        out[COMFORT..COMFORT + WK_STATES].copy_from_slice(&e.wk);
+        out[DISTANCE] = x[DISTANCE] + travel;
+        out[ENERGY] = x[ENERGY] + e.energy;
+        out[WEIGHTED_ENERGY] = x[WEIGHTED_ENERGY] + e.weighted_energy;
+        out[WEIGHTED_DOSE] = x[WEIGHTED_DOSE] + e.weighted_dose;
+        Some(out)
+    }
+
+    /// Whether a wheel going from `from` to `to` (m) meets a change of road slope on the way,
+    /// as [`road_ahead`] sees the road (SEGMENT_LOOKAHEAD ahead of the wheel).
+    fn crosses_breakpoint(&self, from: f64, to: f64) -> bool {
+        let (lo, hi) = (from + SEGMENT_LOOKAHEAD, to + SEGMENT_LOOKAHEAD);
+        match self.rough {
+            Some((first, last)) if hi >= first && lo < last => {
+                let d = self.road.distances();
+                let j0 = d.partition_point(|&b| b <= lo);
+                let j1 = d.partition_point(|&b| b < hi);
+                self.road.slope_changes()[j0..j1.max(j0)]
+                    .iter()
+                    .any(|&c| c != 0.0)
+            }
+            _ => false,
+        }
     }
 
     /// The right-hand side at state `x`, speed V (m/s) and pitch moment (N·m), with the
@@ -757,14 +832,6 @@ impl Model for HalfCarModel {
     }
 
     fn nominals(&self, nominal: &mut [f64]) {
-        // Typical magnitudes on the paper's 0.1 m bump: m, rad, m, m, m/s, rad/s, m/s, m/s,
-        // a few metres travelled, and ∫z̈²dt of order 1 m²/s³. The Wk filter states carry the
-        // unit of z̈ with unit DC gain per section (m/s², peaks of a few m/s² over the bump),
-        // and ∫a_w²dt, ∫a_w⁴dt reach about 1 m²/s³ and 10 m⁴/s⁷ there.
-        const NOMINALS: [f64; N_STATES] = [
-            0.1, 0.05, 0.05, 0.05, 1.0, 0.5, 1.0, 1.0, 10.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0,
-            1.0, 1.0, 1.0, 10.0,
-        ];
         for (n, &v) in nominal.iter_mut().zip(NOMINALS.iter()) {
             *n = v;
         }
@@ -800,13 +867,19 @@ impl Model for HalfCarModel {
         if dv == 0.0 {
             self.plant.ensure_preview(v0);
         }
-        let mut system = StepSystem {
-            plant: &mut self.plant,
-            t0,
-            inputs: [v0, m0],
-            rates: [dv, dm],
+        let mut x = match self.plant.exact_step(&x0, h, v0, [m0, dm], dv) {
+            Some(x) => x,
+            None => {
+                let mut system = StepSystem {
+                    plant: &mut self.plant,
+                    t0,
+                    inputs: [v0, m0],
+                    rates: [dv, dm],
+                };
+                solver::integrate(&mut system, t0, &x0, h, max_step)?
+            }
         };
-        let x = solver::integrate(&mut system, t0, &x0, h, max_step)?;
+        stepper::flush_negligible(&mut x, &NOMINALS);
         // The guard no stepper bypasses: nothing is committed unless the result is physical.
         self.plant
             .check_physical(&x)
@@ -1614,6 +1687,13 @@ mod tests {
         let mut m = model(DamperMode::Passive, Road::flat());
         m.set_states(&[1e306, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
         let err = m.do_step(1e-3).unwrap_err();
+        // The exact passive step returns 1e306-sized states, which the physical guard refuses;
+        // RK4 substeps (other modes) overflow and say so.
+        assert!(err.starts_with("the solution diverge"), "{err}");
+        assert_eq!(m.time(), 0.0);
+        let mut m = model(DamperMode::SelfTuning, Road::flat());
+        m.set_states(&[1e306, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let err = m.do_step(1e-3).unwrap_err();
         assert!(err.starts_with("state became non-finite at t = "), "{err}");
         assert_eq!(m.time(), 0.0);
     }
@@ -1707,8 +1787,8 @@ mod tests {
 
     #[test]
     fn model_exchange_derivatives_reproduce_co_simulation() {
-        // The host's view: integrate the ME right-hand side with the same RK4 grid and compare
-        // with CS; only the order of floating-point operations may differ.
+        // The host's view: integrate the ME right-hand side with RK4 at 0.1 ms and compare
+        // with CS.
         for mode in [DamperMode::Passive, DamperMode::SelfTuning] {
             let mut cs = model(mode, Road::paper_bump());
             let mut me = cs.clone();
@@ -1732,7 +1812,15 @@ mod tests {
                 }
             }
             eprintln!("{mode:?}: ME vs CS over 0.5 s: {worst:e}");
-            assert!(worst < 1e-9, "{mode:?}: {worst:e}");
+            // Self-tuning CS runs the same RK4 grid: only the order of operations differs. The
+            // passive CS step is exact, so the difference is the ME run's RK4 error at 0.1 ms
+            // (measured 1.7e-9, mostly from the breakpoints inside substeps on the bump).
+            let tolerance = if mode == DamperMode::Passive {
+                1e-8
+            } else {
+                1e-9
+            };
+            assert!(worst < tolerance, "{mode:?}: {worst:e}");
         }
     }
 

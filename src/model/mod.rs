@@ -10,6 +10,7 @@ pub mod params;
 pub mod preview;
 pub mod road;
 pub mod solver;
+pub mod stepper;
 pub mod stiffness;
 
 pub use car_model::HalfCarModel;

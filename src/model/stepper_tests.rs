@@ -1,0 +1,179 @@
+//! Tests of the exact stepper and of the subnormal flush, through the model's public face.
+
+use super::*;
+use crate::model::damper::DamperMode;
+use crate::model::road::Road;
+use crate::model::{HalfCarModel, Model, solver};
+use crate::variables::{Kind, N_STATES, VARIABLES, slot};
+
+fn model(mode: DamperMode, road: Road, setup: &[(usize, f64)]) -> HalfCarModel {
+    let mut m = HalfCarModel::new(None);
+    m.set_integer(slot::DAMPER_MODE, mode as i32).unwrap();
+    for &(s, v) in setup {
+        m.set_real(s, v).unwrap();
+    }
+    m.set_start_time(0.0);
+    m.exit_initialization_with_road(road).unwrap();
+    m
+}
+
+fn states(m: &HalfCarModel) -> [f64; N_STATES] {
+    let mut x = [0.0; N_STATES];
+    m.get_states(&mut x);
+    x
+}
+
+/// A car released from a displaced, moving state on a flat road under a pitch moment that
+/// ramps through its input derivative: no breakpoint, every step exact. Returns the final
+/// state and each state's peak magnitude along the run.
+fn released(h: f64, t_end: f64) -> ([f64; N_STATES], [f64; N_STATES]) {
+    let mut m = model(
+        DamperMode::Passive,
+        Road::flat(),
+        &[(slot::PITCH_MOMENT, 200.0)],
+    );
+    let mut x = states(&m);
+    x[..8].copy_from_slice(&[0.05, -0.01, 0.02, -0.01, 0.3, 0.1, -0.5, 0.4]);
+    m.set_states(&x);
+    let steps = (t_end / h).round() as usize;
+    let mut peak = x.map(f64::abs);
+    for k in 0..steps {
+        // M(t) = 200 + 50·t N·m, given to the FMU as value and slope at each step start.
+        m.set_real(slot::PITCH_MOMENT, 200.0 + 50.0 * k as f64 * h)
+            .unwrap();
+        m.set_input_derivative(slot::PITCH_MOMENT, 1, 50.0).unwrap();
+        m.do_step(h).unwrap();
+        for (p, v) in peak.iter_mut().zip(states(&m)) {
+            *p = p.max(v.abs());
+        }
+    }
+    (states(&m), peak)
+}
+
+#[test]
+fn exact_steps_do_not_depend_on_the_communication_step() {
+    let (fine, peak) = released(1e-4, 2.0);
+    let (reference, _) = released(1e-3, 2.0);
+    for (h, against, tolerance) in [
+        // 20,000 products of e^{F·0.1ms}, each exact to rounding (≈1e-16), against 2,000:
+        // the rounding of the matrix exponential adds up to ≈2e-12 (measured 1.6e-12).
+        (1e-4, fine, 5e-12),
+        // At most 2,000 products on either side.
+        (1e-2, reference, 1e-12),
+        (5e-2, reference, 1e-12),
+    ] {
+        let x = if h == 1e-4 {
+            reference
+        } else {
+            released(h, 2.0).0
+        };
+        for i in 0..N_STATES {
+            let d = (x[i] - against[i]).abs();
+            // Relative to the state's peak over the run (states cross zero).
+            assert!(
+                d <= tolerance * peak[i],
+                "h = {h}: state {i}: {} vs {} (peak {})",
+                x[i],
+                against[i],
+                peak[i]
+            );
+        }
+    }
+}
+
+/// The model's own right-hand side (Model Exchange) integrated by RK4 at `dt`, with the pitch
+/// moment ramp of [`released`] passed as a time-dependent input: an integrator independent of
+/// the exact stepper.
+fn rk4_reference(dt: f64, t_end: f64) -> [f64; N_STATES] {
+    let mut me = model(
+        DamperMode::Passive,
+        Road::flat(),
+        &[(slot::PITCH_MOMENT, 200.0)],
+    );
+    let mut x = states(&me);
+    x[..8].copy_from_slice(&[0.05, -0.01, 0.02, -0.01, 0.3, 0.1, -0.5, 0.4]);
+    let mut f = |t: f64, x: &[f64; N_STATES]| {
+        me.set_real(slot::PITCH_MOMENT, 200.0 + 50.0 * t).unwrap();
+        me.set_time(t);
+        me.set_states(x);
+        let mut dx = [0.0; N_STATES];
+        me.derivatives(&mut dx);
+        dx
+    };
+    solver::integrate(&mut f, 0.0, &x, t_end, dt).unwrap()
+}
+
+#[test]
+fn exact_steps_match_fine_rk4_on_every_state_and_comfort_integral() {
+    let t_end = 0.5;
+    let (exact, _) = released(1e-3, t_end);
+    let fine = rk4_reference(1e-5, t_end);
+    for i in 0..N_STATES {
+        let d = (exact[i] - fine[i]).abs();
+        // RK4's global error at 1e-5 s on modes up to |λ| ≈ 900 1/s (Wk's 100 Hz low-pass) is
+        // ≈ t·|λ|⁵·dt⁴/120 ≈ 2e-8 of the state, far less on the slower mechanical modes; the
+        // exact stepper is exact to rounding and to the 1e-13 of its quadrature.
+        assert!(
+            d <= 1e-7 * fine[i].abs().max(1e-3),
+            "state {i}: exact {} vs RK4 {}",
+            exact[i],
+            fine[i]
+        );
+    }
+}
+
+#[test]
+fn a_long_self_tuning_run_never_computes_on_subnormals() {
+    // 600 s at 40 km/h: the bump, then flat road, where every state decays towards 0 (body
+    // heave reached 1e-321 m after 300 s before the flush). Substeps of 1 ms (the longest
+    // internal_step allowed, inside RK4's stability limit for this car) keep the run short in
+    // a debug build; the decay rates are the car's, not the integrator's.
+    let mut m = model(
+        DamperMode::SelfTuning,
+        Road::paper_bump(),
+        &[(slot::INTERNAL_STEP, 1e-3)],
+    );
+    let reals: Vec<usize> = VARIABLES
+        .iter()
+        .filter(|v| v.kind == Kind::Real)
+        .map(|v| v.slot)
+        .collect();
+    let mut smallest = f64::INFINITY;
+    for second in 1..=600 {
+        for _ in 0..10 {
+            m.do_step(0.1).unwrap();
+        }
+        let x = states(&m);
+        for (i, v) in x.iter().enumerate() {
+            assert!(!v.is_subnormal(), "state {i} = {v:e} at {second} s");
+            if *v != 0.0 {
+                smallest = smallest.min(v.abs());
+            }
+        }
+        let mut dx = [0.0; N_STATES];
+        m.derivatives(&mut dx);
+        for (i, v) in dx.iter().enumerate() {
+            assert!(!v.is_subnormal(), "derivative {i} = {v:e} at {second} s");
+        }
+        for &s in &reals {
+            let v = m.get_real(s);
+            assert!(!v.is_subnormal(), "Real slot {s} = {v:e} at {second} s");
+        }
+    }
+    // The flush must have had something to do: the car is back at rest to the last bit.
+    let x = states(&m);
+    assert_eq!(&x[..8], &[0.0; 8], "mechanical states at 600 s: {x:?}");
+    eprintln!("smallest non-zero state magnitude seen: {smallest:e}");
+}
+
+#[test]
+fn negligible_states_are_flushed_and_others_kept() {
+    let nominal = [0.1, 1.0, 10.0];
+    let mut x = [0.99e-31, -1e-30, 1e-320];
+    flush_negligible(&mut x, &nominal);
+    assert_eq!(x, [0.0, -1e-30, 0.0]);
+    // Anything the flush keeps has normal squares and fourth powers, as the comfort
+    // integrals form them.
+    let kept = NEGLIGIBLE * 0.05;
+    assert!((kept * kept * kept * kept).is_normal());
+}
