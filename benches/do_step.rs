@@ -26,6 +26,11 @@ const STEPS: usize = 5000;
 const RAMP_START: f64 = 8.0;
 const RAMP_RATE: f64 = 1.0;
 
+/// Steps of the long-run case: 600 s at 1 ms, self_tuning over the bump and then flat road.
+const LONG_STEPS: usize = 600_000;
+/// Steps in each timed end of the long run (100 s).
+const LONG_WINDOW: usize = 100_000;
+
 /// The cases, by name: the three damper modes at constant speed and self_tuning on a ramp.
 const CASES: [&str; 4] = ["passive", "semi_active", "self_tuning", "ramp"];
 
@@ -121,6 +126,21 @@ fn feedforward_seconds(repeats: usize) -> f64 {
     best
 }
 
+/// Seconds per DoStep(1 ms) over the first and the last 100 s of a 600 s self_tuning run
+/// (bump, then flat road where the states decay towards 0: subnormals would show here).
+fn long_run_seconds() -> (f64, f64) {
+    let mut m = model("self_tuning");
+    let timed = |m: &mut HalfCarModel, steps: usize| {
+        let start = Instant::now();
+        black_box(run(m, "self_tuning", steps));
+        start.elapsed().as_secs_f64() / steps as f64
+    };
+    let first = timed(&mut m, LONG_WINDOW);
+    black_box(run(&mut m, "self_tuning", LONG_STEPS - 2 * LONG_WINDOW));
+    let last = timed(&mut m, LONG_WINDOW);
+    (first, last)
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let value = |flag: &str| {
@@ -166,6 +186,14 @@ fn main() {
             s / passive
         );
     }
+    let (first, last) = long_run_seconds();
+    println!(
+        "long run (600 s self_tuning, 1 ms): first 100 s {:6.0} ns/step  last 100 s {:6.0} \
+         ns/step  last/first {:5.2}",
+        first * 1e9,
+        last * 1e9,
+        last / first
+    );
     let ff = feedforward_seconds(repeats);
     println!(
         "feedforward on the bump   {:9.0} ns  {:7.1} x floor  {:6.3} x passive DoStep",

@@ -8,7 +8,7 @@ use super::halfcar::{Corners, Forces, HalfCar, MechState, RATE, RoadInput};
 use super::params::{self, ControlParams, VehicleParams};
 use super::preview::PreviewController;
 use super::road::Road;
-use super::stepper::{self, ExactPassive};
+use super::stepper::{self, ExactStepper, LinearLaw};
 use super::stiffness::{self, StepLimit};
 use super::{Model, solver};
 use crate::number::num;
@@ -131,8 +131,8 @@ struct Plant {
     limit: StepLimit,
     /// Largest |displacement| (m) a step may end with ([`DISPLACEMENT_MARGIN`]).
     displacement_bound: f64,
-    /// The exact passive discretisation last used (derived data, see [`ExactPassive`]).
-    exact: ExactPassive,
+    /// The exact passive discretisation last used (derived data, see [`ExactStepper`]).
+    exact: ExactStepper,
 }
 
 /// One evaluation of the right-hand side with the intermediate quantities the outputs need.
@@ -165,7 +165,7 @@ impl Plant {
                 source: "",
             },
             displacement_bound: DISPLACEMENT_MARGIN,
-            exact: ExactPassive::default(),
+            exact: ExactStepper::default(),
         }
     }
 
@@ -268,8 +268,9 @@ impl Plant {
     }
 
     /// The state after an exact step of `h` s (see [`stepper`]), or None where the step needs
-    /// the RK4 substeps: another mode than passive, a ramping speed (`speed_rate` ≠ 0), or a
-    /// wheel crossing a road breakpoint within the step.
+    /// the RK4 substeps: the semi-active law, a ramping speed (`speed_rate` ≠ 0), a wheel or
+    /// (self-tuning) a preview window meeting a road breakpoint within the step, or a
+    /// saturating actuator.
     fn exact_step(
         &mut self,
         x: &[f64; N_STATES],
@@ -278,29 +279,59 @@ impl Plant {
         moment: [f64; 2],
         speed_rate: f64,
     ) -> Option<[f64; N_STATES]> {
-        if self.mode != DamperMode::Passive || speed_rate != 0.0 {
+        if speed_rate != 0.0 {
             return None;
         }
         let front = self.control.start_position + x[DISTANCE];
-        let wheels = [front, front - self.car.params.wheelbase()];
+        let wheelbase = self.car.params.wheelbase();
         let travel = speed * h;
-        if wheels
-            .iter()
-            .any(|&p| self.crosses_breakpoint(p, p + travel))
-        {
-            return None;
-        }
+        let mech: [f64; 8] = std::array::from_fn(|i| x[i]);
+        let wk: [f64; WK_STATES] = std::array::from_fn(|i| x[COMFORT + i]);
         let mut road = RoadInput::default();
-        for (i, &p) in wheels.iter().enumerate() {
+        for (i, p) in [front, front - wheelbase].into_iter().enumerate() {
             let (y, slope) = road_ahead(&self.road, p);
             road.height[i] = y;
             road.rate[i] = speed * slope;
         }
-        let mech: [f64; 8] = std::array::from_fn(|i| x[i]);
-        let wk: [f64; WK_STATES] = std::array::from_fn(|i| x[COMFORT + i]);
-        let e = self
-            .exact
-            .step(&self.car, &self.wk, h, speed, &mech, &wk, &road, moment);
+        let (law, feedforward, limit) = match (self.mode, self.controller.as_ref()) {
+            (DamperMode::Passive, _) => {
+                // Only the wheels meet the road.
+                let behind = front - wheelbase;
+                if self.crosses_breakpoint(front, front + travel)
+                    || self.crosses_breakpoint(behind, behind + travel)
+                {
+                    return None;
+                }
+                (LinearLaw::Passive, [0.0; 2], f64::INFINITY)
+            }
+            (DamperMode::SelfTuning, Some(c)) => {
+                // Every window lies within [rear wheel, front wheel + preview] over the step.
+                let ahead = front + travel + self.control.preview_distance.max(0.0);
+                if self.crosses_breakpoint(front - wheelbase - SEGMENT_LOOKAHEAD, ahead) {
+                    return None;
+                }
+                let ff = c.feedforward(&self.road, front);
+                (
+                    LinearLaw::Feedback(c.gain()),
+                    ff,
+                    self.control.actuator_force_limit,
+                )
+            }
+            _ => return None,
+        };
+        let e = self.exact.step(
+            &self.car,
+            &self.wk,
+            law,
+            h,
+            speed,
+            &mech,
+            &wk,
+            &road,
+            moment,
+            feedforward,
+            limit,
+        )?;
         let mut out = *x;
         out[..8].copy_from_slice(&e.mech);
         out[COMFORT..COMFORT + WK_STATES].copy_from_slice(&e.wk);
