@@ -126,19 +126,18 @@ fn feedforward_seconds(repeats: usize) -> f64 {
     best
 }
 
-/// Seconds per DoStep(1 ms) over the first and the last 100 s of a 600 s self_tuning run
-/// (bump, then flat road where the states decay towards 0: subnormals would show here).
-fn long_run_seconds() -> (f64, f64) {
+/// Seconds per DoStep(1 ms) in each 100 s of a 600 s self_tuning run (bump, then flat road
+/// where the states decay towards 0 and, unflushed, pass through the subnormal numbers
+/// somewhere after 300 s before they underflow to 0).
+fn long_run_seconds() -> [f64; LONG_STEPS / LONG_WINDOW] {
     let mut m = model("self_tuning");
-    let timed = |m: &mut HalfCarModel, steps: usize| {
+    let mut blocks = [0.0; LONG_STEPS / LONG_WINDOW];
+    for b in &mut blocks {
         let start = Instant::now();
-        black_box(run(m, "self_tuning", steps));
-        start.elapsed().as_secs_f64() / steps as f64
-    };
-    let first = timed(&mut m, LONG_WINDOW);
-    black_box(run(&mut m, "self_tuning", LONG_STEPS - 2 * LONG_WINDOW));
-    let last = timed(&mut m, LONG_WINDOW);
-    (first, last)
+        black_box(run(&mut m, "self_tuning", LONG_WINDOW));
+        *b = start.elapsed().as_secs_f64() / LONG_WINDOW as f64;
+    }
+    blocks
 }
 
 fn main() {
@@ -186,13 +185,15 @@ fn main() {
             s / passive
         );
     }
-    let (first, last) = long_run_seconds();
+    let blocks = long_run_seconds();
+    let per_block: Vec<String> = blocks.iter().map(|b| format!("{:.0}", b * 1e9)).collect();
+    let worst = blocks.iter().copied().fold(0.0, f64::max);
     println!(
-        "long run (600 s self_tuning, 1 ms): first 100 s {:6.0} ns/step  last 100 s {:6.0} \
-         ns/step  last/first {:5.2}",
-        first * 1e9,
-        last * 1e9,
-        last / first
+        "long run (600 s self_tuning, 1 ms), ns/step per 100 s: {}; last/first {:5.2}, \
+         worst/first {:5.2}",
+        per_block.join(" "),
+        blocks[blocks.len() - 1] / blocks[0],
+        worst / blocks[0]
     );
     let ff = feedforward_seconds(repeats);
     println!(
