@@ -7,9 +7,9 @@
 //! `valgrind --tool=callgrind` instruction counts (run it with N + 1 and 1 steps and divide the
 //! difference by N).
 
-use halfcar_fmu::model::damper::PreviewController;
 use halfcar_fmu::model::halfcar::HalfCar;
 use halfcar_fmu::model::params::VehicleParams;
+use halfcar_fmu::model::preview::PreviewController;
 use halfcar_fmu::model::road::Road;
 use halfcar_fmu::model::{HalfCarModel, Model};
 use halfcar_fmu::variables::slot;
@@ -25,6 +25,11 @@ const STEPS: usize = 5000;
 /// Speed ramp of the `ramp` case: from 8 m/s at 1 m/s² through input derivatives.
 const RAMP_START: f64 = 8.0;
 const RAMP_RATE: f64 = 1.0;
+
+/// Steps of the long-run case: 600 s at 1 ms, self_tuning over the bump and then flat road.
+const LONG_STEPS: usize = 600_000;
+/// Steps in each timed end of the long run (100 s).
+const LONG_WINDOW: usize = 100_000;
 
 /// The cases, by name: the three damper modes at constant speed and self_tuning on a ramp.
 const CASES: [&str; 4] = ["passive", "semi_active", "self_tuning", "ramp"];
@@ -121,6 +126,20 @@ fn feedforward_seconds(repeats: usize) -> f64 {
     best
 }
 
+/// Seconds per DoStep(1 ms) in each 100 s of a 600 s self_tuning run (bump, then flat road
+/// where the states decay towards 0 and, unflushed, pass through the subnormal numbers
+/// somewhere after 300 s before they underflow to 0).
+fn long_run_seconds() -> [f64; LONG_STEPS / LONG_WINDOW] {
+    let mut m = model("self_tuning");
+    let mut blocks = [0.0; LONG_STEPS / LONG_WINDOW];
+    for b in &mut blocks {
+        let start = Instant::now();
+        black_box(run(&mut m, "self_tuning", LONG_WINDOW));
+        *b = start.elapsed().as_secs_f64() / LONG_WINDOW as f64;
+    }
+    blocks
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let value = |flag: &str| {
@@ -166,6 +185,16 @@ fn main() {
             s / passive
         );
     }
+    let blocks = long_run_seconds();
+    let per_block: Vec<String> = blocks.iter().map(|b| format!("{:.0}", b * 1e9)).collect();
+    let worst = blocks.iter().copied().fold(0.0, f64::max);
+    println!(
+        "long run (600 s self_tuning, 1 ms), ns/step per 100 s: {}; last/first {:5.2}, \
+         worst/first {:5.2}",
+        per_block.join(" "),
+        blocks[blocks.len() - 1] / blocks[0],
+        worst / blocks[0]
+    );
     let ff = feedforward_seconds(repeats);
     println!(
         "feedforward on the bump   {:9.0} ns  {:7.1} x floor  {:6.3} x passive DoStep",

@@ -5,9 +5,12 @@ pub mod car_model;
 pub mod comfort;
 pub mod damper;
 pub mod halfcar;
+pub mod lqr;
 pub mod params;
+pub mod preview;
 pub mod road;
 pub mod solver;
+pub mod stepper;
 pub mod stiffness;
 
 pub use car_model::HalfCarModel;
