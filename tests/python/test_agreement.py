@@ -3,7 +3,7 @@
 Tolerances on the peaks over 5 s (the brief's acceptance figures):
 * passive 0.5 %: the plant is linear and both sides integrate it accurately (reference
   DOP853 at rtol 1e-10; FMU RK4 at <= 0.1 ms or exact discretisation, CVode at rtol 1e-8), the
-  only modelling difference is the 1 mm road table (3.4e-7 relative height error), so any
+  only modelling difference is the 1 mm road table (3.4e-6 relative height error), so any
   deviation above ~1e-4 is a bug; 0.5 % leaves margin for CVode's error control.
 * self_tuning 2 %: additionally the LQR gain (a different Riccati solver), the preview
   integral (tabulated kernel vs our closed form) and the saturation instants (located by our
@@ -88,7 +88,7 @@ def test_road_distance_and_rms_outputs(fmu_run, ref, mode, kmh):
     v = kmh / 3.6
     t = res["time"]
     np.testing.assert_allclose(res["distance_travelled"], v * t, rtol=1e-9, atol=1e-9)
-    # 1 mm linear table vs analytic sine: chord error <= 3.4e-8 m (see reference.py); 1e-6 m
+    # 1 mm linear table vs analytic sine: chord error <= 3.4e-7 m (see reference.py); 1e-6 m
     # also absorbs the rounding of V*t at the sample instants.
     np.testing.assert_allclose(res["road_height_front"], r.road_height(v * t), rtol=0, atol=1e-6)
     np.testing.assert_allclose(res["road_height_rear"], r.road_height(v * t - 2.7), rtol=0, atol=1e-6)

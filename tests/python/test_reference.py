@@ -101,3 +101,55 @@ def test_passive_reference_physics():
     for name in ("body_heave", "body_pitch", "wheel_displacement_front", "suspension_deflection_rear"):
         late = np.abs(s.outputs[name][s.t >= 4.0]).max()
         assert late < bound * s.peak(name), name
+
+
+@pytest.mark.parametrize("mode", [r.PASSIVE, r.SEMI_ACTIVE, r.SELF_TUNING])
+def test_integrator_path_matches_the_verbatim_equations(mode):
+    """The integrator's fast scalar path (linear maps probed from the equations, scalar road)
+    gives the same accelerations and forces as the vectorised verbatim path used for sampling,
+    at random states and instants while the bump is in view (rounding only: 1e-12)."""
+    sim = r.Simulator(mode, 40 / 3.6, comfort=True)
+    rng = np.random.default_rng(7)
+    t = np.sort(rng.uniform(0.0, 0.45, 40))
+    states = np.zeros((r.WK_DOSE + 1, t.size))
+    states[:8] = rng.normal(scale=[0.02, 0.01, 0.01, 0.01, 0.2, 0.1, 0.5, 0.5], size=(t.size, 8)).T
+    out, _ = sim.outputs(t, states)
+    for j in range(t.size):
+        acc, _, u, _ = sim._eval(t[j], states[:, j])
+        assert acc[0] == pytest.approx(out["body_heave_acceleration"][j], rel=1e-12, abs=1e-12)
+        assert acc[1] == pytest.approx(out["body_pitch_acceleration"][j], rel=1e-12, abs=1e-12)
+        np.testing.assert_allclose(u, [out["actuator_force_front"][j], out["actuator_force_rear"][j]],
+                                   rtol=1e-12, atol=1e-9)
+
+
+def test_semi_active_projection_is_the_design_law():
+    """DESIGN 3.3: u = -c v with c = -s/v clamped to [damping_min, damping_max]; the reference
+    writes it as a clip of s between -damping_min v and -damping_max v (no division)."""
+    p = r.Params()
+    sim = r.Simulator(r.SEMI_ACTIVE, 40 / 3.6, p)
+    rng = np.random.default_rng(3)
+    x = rng.normal(scale=0.3, size=(8, 500))
+    s = rng.normal(scale=2000.0, size=(2, 500))
+    v = sim.plant.corner_velocity(x)
+    u = np.clip(s, *sim._damper_interval(x))
+    c = np.clip(-s / v, p.damping_min, p.damping_max)
+    np.testing.assert_allclose(u, -c * v, rtol=1e-12, atol=1e-9)
+    assert np.all(u * v <= 0.0)  # it only dissipates
+
+
+def test_wk_state_space_reproduces_the_iso_table():
+    """ISO 2631-1 Table 3 Wk factors (three significant figures: 0.2 %)."""
+    a, b, c, d = r.wk_state_space()
+    table = {0.5: 0.418, 1: 0.482, 2: 0.531, 4: 0.967, 6.3: 1.054, 8: 1.036, 16: 0.768, 31.5: 0.405}
+    gains = [abs(c @ np.linalg.solve(2j * np.pi * f * np.eye(a.shape[0]) - a, b) + d) for f in table]
+    np.testing.assert_allclose(gains, list(table.values()), rtol=2e-3)
+
+
+def test_table_road_is_the_design_table():
+    """DESIGN 3.2: the formula sampled every 1 mm, linearly interpolated, slope of the segment."""
+    x = r.TABLE_X[:-1] + 0.4e-3
+    np.testing.assert_allclose(r.table_slope(x), np.diff(r.TABLE_Y) / 1e-3, rtol=1e-9)
+    # chord vs formula: <= h^2/8 max|y''| = 3.4e-7 m (measured 3.43e-7)
+    fine = np.linspace(0.9, 1.7, 80001)
+    assert np.max(np.abs(r.table_height(fine) - r.road_height(fine))) <= 3.5e-7
+    assert r.table_slope(np.array([0.99, 1.61]))[0] == 0.0 == r.table_slope(np.array([1.61]))[0]

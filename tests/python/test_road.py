@@ -25,7 +25,7 @@ def _read_table(path):
 
 def test_packaged_bump_is_the_papers_bump(unzipped):
     """resources/bump_road.csv samples 0.1 sin(pi (x-1)/0.6) on [1, 1.6] every 1 mm, 0 elsewhere.
-    This is what justifies the reference's analytic road (chord error <= 3.4e-8 m)."""
+    This is what justifies the reference's analytic road (chord error <= 3.4e-7 m)."""
     header, t = _read_table(unzipped / "resources" / "bump_road.csv")
     assert header == "distance_m,height_m"
     x, y = t[:, 0], t[:, 1]
