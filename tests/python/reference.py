@@ -483,11 +483,12 @@ class Simulator:
             demand = (lin["demand_x"] @ x + lin["demand_zr"] @ zr
                       + self.lqr.preview_ff(np.array([xf, xf_rear]), self.speed))
             lim = self.p.actuator_force_limit
-            saturated = np.clip(demand, -lim, lim)
+            # (minimum/maximum: np.clip costs several times more per call on 2 elements)
+            saturated = np.minimum(np.maximum(demand, -lim), lim)
             u = saturated
             if self.mode == SEMI_ACTIVE:
                 soft, hard = -self.p.damping_min * v, -self.p.damping_max * v
-                u = np.clip(saturated, np.minimum(soft, hard), np.maximum(soft, hard))
+                u = np.minimum(np.maximum(saturated, np.minimum(soft, hard)), np.maximum(soft, hard))
         terms = (zr, dzr, demand, saturated, v, u)
         self._memo = (t, key, terms)
         return terms
