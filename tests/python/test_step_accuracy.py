@@ -218,12 +218,21 @@ def test_comfort_integrals_match_reference(unzipped, model_description, mode, st
 
 # ----------------------------------------------------------------------------- step-size independence
 
-@pytest.mark.parametrize("mode", list(MODES))
-def test_result_does_not_depend_on_the_communication_step(unzipped, model_description, mode):
-    """Every output and state at the common communication points (every 50 ms) agrees across
-    the steps 0.1, 1, 10 and 50 ms to 1e-12 of its peak: today's fixed 0.1 ms RK4 grid lands on
-    t + h for all four, so the same substeps are taken whatever the step; only rounding of the
-    substep times differs."""
+# Modes whose Co-Simulation steps are exact (matrix exponential) except on the steps where a wheel
+# or a preview window meets a kink of the road table, which still fall back to RK4 substeps of
+# 0.1 ms (issue 8 item 1, not finished). Such a step covers [t, t + h] with RK4 whatever h is,
+# so a 10 ms step over the bump integrates 100 RK4 substeps where the 0.1 ms run mixes exact and
+# RK4 steps: the runs then differ by RK4's own error, not by rounding.
+EXACT_WITH_RK4_ON_KINKS = {"passive", "self_tuning"}
+# RK4's local error on the fastest mode it meets (the Wk filter's 100 Hz poles, |lambda| = 628
+# 1/s) over one 0.1 ms substep is (h|lambda|)^5/5! = 8e-9 relative; 1e-8 of a peak bounds the
+# mixed runs (measured 1.1e-9 passive, 9.9e-12 self-tuning, worst in a Wk filter state).
+INDEPENDENCE_WITH_RK4_ON_KINKS = 1e-8
+
+
+def _independence(unzipped, model_description, mode):
+    """Worst deviation across the steps 0.1, 1, 10 and 50 ms of every output and state at the
+    common communication points (every 50 ms), relative to its peak: (dev, name, step, time)."""
     runs = {step: fmu_cs(unzipped, model_description, mode, step) for step in STEPS}
     base = runs[STEPS[0]]
     stride = {step: int(round(STEPS[-1] / step)) for step in STEPS}
@@ -242,4 +251,24 @@ def test_result_does_not_depend_on_the_communication_step(unzipped, model_descri
     dev, name, step, at = worst
     FIGURES.append(f"step independence {mode:11s}: max |dev|/peak {dev:.1e} ({name}, {step * 1e3:g} ms "
                    f"vs 0.1 ms at {at:.2f} s)")
-    assert dev <= INDEPENDENCE, worst
+    return worst
+
+
+@pytest.mark.parametrize("mode", list(MODES))
+def test_result_does_not_depend_on_the_communication_step(unzipped, model_description, mode):
+    """Every output and state at the common communication points agrees across the steps 0.1, 1,
+    10 and 50 ms: to 1e-12 of its peak where every step takes the same arithmetic (a fixed RK4
+    grid that lands on t + h), to RK4's error where exact steps and RK4 fallbacks mix."""
+    bound = INDEPENDENCE_WITH_RK4_ON_KINKS if mode in EXACT_WITH_RK4_ON_KINKS else INDEPENDENCE
+    worst = _independence(unzipped, model_description, mode)
+    assert worst[0] <= bound, worst
+
+
+@pytest.mark.parametrize("mode", sorted(EXACT_WITH_RK4_ON_KINKS))
+@pytest.mark.xfail(strict=True, reason="issue 8: steps over road kinks still fall back to RK4, so "
+                   "the result depends on the step at RK4's error (1e-9), not at 1e-12")
+def test_result_does_not_depend_on_the_communication_step_to_rounding(unzipped, model_description, mode):
+    """Issue 8 item 3's figure: 1e-12 of each peak in the exact modes, which needs the road's
+    pieces integrated exactly inside a step; strict, so the marker must go when they are."""
+    worst = _independence(unzipped, model_description, mode)
+    assert worst[0] <= INDEPENDENCE, worst
