@@ -35,7 +35,7 @@ use fmi_sys::fmi2::fmi2FMUstate;
 /// First bytes of every serialized FMU state of this FMU.
 pub const SERIAL_MAGIC: [u8; 8] = *b"HCARFMU2";
 /// Version of the serialized layout; bumped whenever it changes.
-pub const FORMAT_VERSION: u32 = 2;
+pub const FORMAT_VERSION: u32 = 3;
 
 /// State-machine states by their serialized code (the index).
 const STATES: [State; 8] = [

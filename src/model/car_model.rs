@@ -7,6 +7,7 @@ use super::damper::{self, DamperMode, PreviewController};
 use super::halfcar::{Corners, Forces, HalfCar, MechState, RATE, RoadInput};
 use super::params::{self, ControlParams, VehicleParams};
 use super::road::Road;
+use super::road_source::{self, ExternalRoad, RoadProfile};
 use super::stiffness::{self, StepLimit};
 use super::{Model, solver};
 use crate::number::num;
@@ -19,6 +20,9 @@ use std::path::{Path, PathBuf};
 mod linearize;
 #[path = "output_rates.rs"]
 mod output_rates;
+#[cfg(test)]
+#[path = "road_inputs_tests.rs"]
+mod road_inputs_tests;
 #[path = "set_values.rs"]
 mod set_values;
 #[path = "snapshot.rs"]
@@ -107,6 +111,9 @@ struct Plant {
     control: ControlParams,
     mode: DamperMode,
     road: Road,
+    profile: RoadProfile,
+    /// The input road at the evaluation in progress (profile `Inputs` only).
+    external: RoadInput,
     /// First and last non-smooth road distance (m), for the event indicators.
     rough: Option<(f64, f64)>,
     controller: Option<PreviewController>,
@@ -140,6 +147,8 @@ impl Plant {
             control,
             mode,
             road: Road::flat(),
+            profile: RoadProfile::Table,
+            external: ExternalRoad::default().at(0.0),
             rough: None,
             controller: None,
             preview_speed: f64::NAN,
@@ -262,22 +271,31 @@ impl Plant {
         let p = &self.car.params;
         let front = self.control.start_position + x[DISTANCE];
         let rear = front - p.wheelbase();
-        let (y1, slope1) = road_ahead(&self.road, front);
-        let (y2, slope2) = road_ahead(&self.road, rear);
-        let road = RoadInput {
-            height: [y1, y2],
-            rate: [speed * slope1, speed * slope2],
-        };
+        let road = road_source::under_wheels(
+            self.profile,
+            &self.road,
+            road_ahead,
+            (front, rear),
+            speed,
+            &self.external,
+        );
         let (l1, l2) = (p.cg_to_front_axle, p.cg_to_rear_axle);
         let relative_velocity = [
             mech[RATE] + l1 * mech[RATE + 1] - mech[RATE + 2],
             mech[RATE] - l2 * mech[RATE + 1] - mech[RATE + 3],
         ];
         let demand = |plant: &Self| match plant.controller.as_ref() {
-            Some(c) => damper::saturate(
-                c.demand(&plant.car.relative_state(&mech, &road), &plant.road, front),
-                plant.control.actuator_force_limit,
-            ),
+            Some(c) => {
+                let xr = plant.car.relative_state(&mech, &road);
+                let demand = if plant.profile.previews() {
+                    c.demand(&xr, &plant.road, front)
+                } else {
+                    // Nothing ahead to preview: the LQR feedback alone.
+                    let fb = -(c.gain() * xr);
+                    [fb[0], fb[1]]
+                };
+                damper::saturate(demand, plant.control.actuator_force_limit)
+            }
             None => [0.0; 2],
         };
         let u = match self.mode {
@@ -417,6 +435,8 @@ struct StepSystem<'a> {
     inputs: [f64; 2],
     /// Their time derivatives for this step (m/s², N·m/s).
     rates: [f64; 2],
+    /// The input road at t0 and its rates (profile `Inputs`).
+    road: ExternalRoad,
 }
 
 impl StepSystem<'_> {
@@ -447,6 +467,7 @@ impl solver::System<N_STATES> for StepSystem<'_> {
 
     fn rate(&mut self, t: f64, x: &[f64; N_STATES]) -> [f64; N_STATES] {
         let [v, m] = self.inputs_at(t);
+        self.plant.external = self.road.at(t - self.t0);
         self.plant.evaluate(x, v, m).dx
     }
 }
@@ -487,6 +508,8 @@ pub struct HalfCarModel {
     /// once set, the end of their extrapolation after a step with input derivatives. The Real
     /// store keeps the host's values untouched.
     inputs: [f64; 2],
+    /// The road inputs the model continues from and their derivatives for the next step.
+    external: ExternalRoad,
     outputs_valid: bool,
     messages: Vec<String>,
 }
@@ -515,6 +538,7 @@ impl HalfCarModel {
         params::check_speed(self.reals[slot::VEHICLE_SPEED])?;
         params::check_finite("pitch_moment", self.reals[slot::PITCH_MOMENT])?;
         let mode = DamperMode::from_value(self.integers[slot::DAMPER_MODE])?;
+        let profile = RoadProfile::from_value(self.integers[slot::ROAD_PROFILE])?;
         // Synthesised in every mode so a switch to self_tuning at run time needs no design.
         let car = HalfCar::new(vehicle);
         let controller = PreviewController::synthesize(&car.relative_model(), &control.weights)
@@ -523,6 +547,8 @@ impl HalfCarModel {
         let message = format!("synthesised LQR, K = {}", format_gain(controller.gain()));
         let mut plant = Plant::new(vehicle, control, mode);
         plant.set_road(road);
+        plant.profile = profile;
+        plant.external = self.external.at(0.0);
         plant.controller = Some(controller);
         plant.limit = limit;
         self.inputs = [
@@ -532,6 +558,9 @@ impl HalfCarModel {
         plant.ensure_preview(self.inputs[0]);
         self.plant = plant;
         self.messages.push(message);
+        if !profile.previews() {
+            self.messages.push(road_source::INPUTS_MESSAGE.into());
+        }
         self.messages
             .extend(substep_message(&limit, control.internal_step));
         self.initialized = true;
@@ -586,6 +615,7 @@ impl HalfCarModel {
             // Only this position is evaluated: no block sums unless its windows need them.
             let front = self.plant.control.start_position + x[DISTANCE];
             self.plant.ensure_preview_along(v, (front, front));
+            self.plant.external = self.external.at(0.0);
             self.plant.outputs(&x, elapsed, v, m, &mut self.reals);
             self.outputs_valid = true;
         }
@@ -637,6 +667,13 @@ impl Model for HalfCarModel {
             plant: Plant::new(vehicle, control, mode),
             input_derivatives: [0.0; 2],
             inputs: [reals[slot::VEHICLE_SPEED], reals[slot::PITCH_MOMENT]],
+            external: ExternalRoad {
+                height: [
+                    reals[slot::ROAD_HEIGHT_INPUT_FRONT],
+                    reals[slot::ROAD_HEIGHT_INPUT_REAR],
+                ],
+                rate: [0.0; 2],
+            },
             outputs_valid: false,
             messages: Vec::new(),
         }
@@ -696,7 +733,15 @@ impl Model for HalfCarModel {
     fn exit_initialization(&mut self) -> Result<(), String> {
         // Parameters first, so a bad value is reported even when the road is also missing.
         params::from_reals(&self.reals)?;
-        let road = self.load_road()?;
+        let road = match RoadProfile::from_value(self.integers[slot::ROAD_PROFILE])? {
+            RoadProfile::Table => self.load_road()?,
+            RoadProfile::Iso8608 => {
+                let (road, message) = road_source::generate(&self.integers, &self.reals)?;
+                self.messages.push(message);
+                road
+            }
+            RoadProfile::Inputs => Road::flat(),
+        };
         self.exit_initialization_with_road(road)
     }
 
@@ -726,6 +771,7 @@ impl Model for HalfCarModel {
         let x = self.state();
         let [v, m] = self.inputs;
         self.plant.ensure_preview(v);
+        self.plant.external = self.external.at(0.0);
         let e = self.plant.evaluate(&x, v, m);
         for (d, &v) in dx.iter_mut().zip(e.dx.iter()) {
             *d = v;
@@ -804,8 +850,18 @@ impl Model for HalfCarModel {
             t0,
             inputs: [v0, m0],
             rates: [dv, dm],
+            road: self.external,
         };
         let x = solver::integrate(&mut system, t0, &x0, h, max_step)?;
+        let external = self.external.after(h);
+        if self.plant.profile == RoadProfile::Inputs {
+            // The bound follows the largest road height seen (a rig may shake by decimetres).
+            let highest = external.height.iter().fold(0.0, |m: f64, y| m.max(y.abs()));
+            self.plant.displacement_bound = self
+                .plant
+                .displacement_bound
+                .max(DISPLACEMENT_MARGIN + ROAD_AMPLIFICATION * highest);
+        }
         // The guard no stepper bypasses: nothing is committed unless the result is physical.
         self.plant
             .check_physical(&x)
@@ -818,20 +874,18 @@ impl Model for HalfCarModel {
         // host set them. FMI applies input derivatives to one step only.
         self.inputs = [v_end, m_end];
         self.input_derivatives = [0.0; 2];
+        self.external = external;
         self.outputs_valid = false;
         Ok(())
     }
 
     fn set_input_derivative(&mut self, slot: usize, order: i32, value: f64) -> Result<(), String> {
-        let index = match slot {
-            slot::VEHICLE_SPEED => 0,
-            slot::PITCH_MOMENT => 1,
+        let (index, name) = match slot {
+            slot::VEHICLE_SPEED => (0, "vehicle_speed"),
+            slot::PITCH_MOMENT => (1, "pitch_moment"),
+            slot::ROAD_HEIGHT_INPUT_FRONT => (2, "road_height_input_front"),
+            slot::ROAD_HEIGHT_INPUT_REAR => (3, "road_height_input_rear"),
             _ => return Err(format!("slot {slot} is not a Real input")),
-        };
-        let name = if index == 0 {
-            "vehicle_speed"
-        } else {
-            "pitch_moment"
         };
         if order != 1 {
             return Err(format!(
@@ -843,7 +897,10 @@ impl Model for HalfCarModel {
                 "derivative of {name} = {value} is invalid: it must be finite"
             ));
         }
-        self.input_derivatives[index] = value;
+        match index {
+            0 | 1 => self.input_derivatives[index] = value,
+            _ => self.external.rate[index - 2] = value,
+        }
         Ok(())
     }
 

@@ -19,6 +19,8 @@ const RELATIVE_STEP: f64 = 1e-6;
 const DISTANCE_SCALE: f64 = 0.1;
 /// Smallest scale of vehicle_speed (m/s) and pitch_moment (N·m): their size on the paper's run.
 const INPUT_SCALES: [f64; 2] = [10.0, 1000.0];
+/// Smallest scale of the road height inputs (m): a road's typical centimetres.
+const ROAD_SCALE: f64 = 0.01;
 /// A state's scale is at least this fraction of its nominal: a state that happens to be near
 /// 0 still moves well above rounding (the error ≈ 1e-16·|f|/h grows as h shrinks), while the
 /// running integrals, small early in a run, keep the O((h/x)²) error of sqrt and ⁴√ small.
@@ -49,7 +51,8 @@ pub(super) fn directional_derivative(
     let inputs = m.inputs;
     let mut nominal = [0.0; N_STATES];
     m.nominals(&mut nominal);
-    let (mut dx, mut du) = ([0.0; N_STATES], [0.0; 2]);
+    let (mut dx, mut du, mut dr) = ([0.0; N_STATES], [0.0; 2], [0.0; 2]);
+    let road = m.external;
     // max |dv_j| / scale_j: h is chosen so that no known moves by more than RELATIVE_STEP of
     // its scale.
     let mut reach: f64 = 0.0;
@@ -70,6 +73,12 @@ pub(super) fn directional_derivative(
         {
             du[i] += d;
             inputs[i].abs().max(INPUT_SCALES[i])
+        } else if let Some(i) = [slot::ROAD_HEIGHT_INPUT_FRONT, slot::ROAD_HEIGHT_INPUT_REAR]
+            .iter()
+            .position(|&s| s == k)
+        {
+            dr[i] += d;
+            road.height[i].abs().max(ROAD_SCALE)
         } else {
             return Err(format!(
                 "{} is neither a continuous state nor an input",
@@ -91,10 +100,16 @@ pub(super) fn directional_derivative(
         let [v, moment] = [0, 1].map(|i| inputs[i] + k * h * du[i]);
         // The preview kernel depends on the speed: follow it, as fmi2SetReal would.
         m.plant.ensure_preview(v);
+        let mut shifted = road;
+        for (y, d) in shifted.height.iter_mut().zip(dr) {
+            *y += k * h * d;
+        }
+        m.plant.external = shifted.at(0.0);
         m.plant.outputs(&xk, elapsed, v, moment, buffer);
     }
     // The kernel is a pure function of the speed, so this leaves the model as it was.
     m.plant.ensure_preview(inputs[0]);
+    m.plant.external = road.at(0.0);
     for (o, &u) in out.iter_mut().zip(unknowns) {
         let (p, q) = (plus[u], minus[u]);
         if p.is_nan() && q.is_nan() {

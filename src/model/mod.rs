@@ -5,8 +5,10 @@ pub mod car_model;
 pub mod comfort;
 pub mod damper;
 pub mod halfcar;
+pub mod iso8608;
 pub mod params;
 pub mod road;
+pub mod road_source;
 pub mod solver;
 pub mod stiffness;
 

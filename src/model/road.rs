@@ -47,6 +47,21 @@ impl Road {
         }
     }
 
+    /// A road from grid rows (generated roads): Err unless at least 2 rows, all finite, with
+    /// strictly increasing distances.
+    pub fn from_grid(distance: Vec<f64>, height: Vec<f64>) -> Result<Self, String> {
+        let ok = distance.len() >= 2
+            && distance.len() == height.len()
+            && distance.iter().chain(&height).all(|v| v.is_finite())
+            && distance.windows(2).all(|d| d[1] > d[0]);
+        if !ok {
+            return Err(
+                "a road grid needs at least 2 finite rows with increasing distances".into(),
+            );
+        }
+        Ok(Self::from_validated(distance, height))
+    }
+
     /// The paper's bump: `y = 0.1·sin(π·(x − 1)/0.6)` m on 1.0 ≤ x ≤ 1.6 m, sampled every
     /// 1 mm, flat 0 elsewhere (rows at 0 m and a far end at 1000 m).
     pub fn paper_bump() -> Self {

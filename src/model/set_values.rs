@@ -8,6 +8,7 @@ use super::{HalfCarModel, STATE_SLOTS, format_gain, substep_message};
 use crate::model::damper::{DamperMode, PreviewController};
 use crate::model::halfcar::HalfCar;
 use crate::model::params;
+use crate::model::road_source::RoadProfile;
 use crate::model::stiffness;
 use crate::number::num;
 use crate::variables::{Causality, Variability, Variable, slot};
@@ -39,6 +40,7 @@ pub(super) fn set_reals(
 ) -> Result<(), String> {
     let mut candidate = m.reals;
     let mut inputs = m.inputs;
+    let mut road_heights = m.external.height;
     let mut parameters = false;
     for &(var, value) in writes {
         if !value.is_finite() {
@@ -53,6 +55,10 @@ pub(super) fn set_reals(
                 params::check_speed(value)?;
                 inputs[0] = value;
             }
+            Causality::Input if var.slot == slot::ROAD_HEIGHT_INPUT_FRONT => {
+                road_heights[0] = value
+            }
+            Causality::Input if var.slot == slot::ROAD_HEIGHT_INPUT_REAR => road_heights[1] = value,
             Causality::Input => inputs[1] = value,
             Causality::Parameter => {
                 if m.initialized && var.variability != Variability::Tunable {
@@ -90,6 +96,7 @@ pub(super) fn set_reals(
     }
     m.reals = candidate;
     m.inputs = inputs;
+    m.external.height = road_heights;
     m.outputs_valid = false;
     Ok(())
 }
@@ -147,11 +154,27 @@ pub(super) fn set_integers(
     writes: &[(&'static Variable, i32)],
 ) -> Result<(), String> {
     let mut chosen = None;
+    let mut road = m.integers;
     for &(var, value) in writes {
-        if var.slot != slot::DAMPER_MODE {
+        if var.slot == slot::DAMPER_MODE {
+            chosen = Some((DamperMode::from_value(value)?, value));
+            continue;
+        }
+        if ![slot::ROAD_PROFILE, slot::ROAD_CLASS, slot::ROAD_SEED].contains(&var.slot) {
             return Err(format!("{} is not a settable Integer variable", var.name));
         }
-        chosen = Some((DamperMode::from_value(value)?, value));
+        if m.initialized {
+            return Err(format!(
+                "{} is a fixed parameter: it cannot change after initialisation",
+                var.name
+            ));
+        }
+        road_checks(var, value)?;
+        road[var.slot] = value;
+    }
+    // The road's parameters are fixed: they only take effect at initialisation.
+    for s in [slot::ROAD_PROFILE, slot::ROAD_CLASS, slot::ROAD_SEED] {
+        m.integers[s] = road[s];
     }
     let Some((mode, value)) = chosen else {
         return Ok(());
@@ -169,4 +192,15 @@ pub(super) fn set_integers(
     m.plant.mode = mode;
     m.outputs_valid = false;
     Ok(())
+}
+
+/// Range checks of the road's Integer parameters (their declared min and max).
+fn road_checks(var: &'static Variable, value: i32) -> Result<(), String> {
+    match var.slot {
+        slot::ROAD_PROFILE => RoadProfile::from_value(value).map(|_| ()),
+        slot::ROAD_CLASS if !(1..=8).contains(&value) => Err(format!(
+            "road_class = {value} is invalid: it must be 1 (A) to 8 (H)"
+        )),
+        _ => Ok(()),
+    }
 }

@@ -14,6 +14,7 @@ use super::{HalfCarModel, params};
 use crate::model::Model;
 use crate::model::damper::DamperMode;
 use crate::model::road::Road;
+use crate::model::road_source::{self, ExternalRoad, RoadProfile};
 use crate::variables::{N_INTEGERS, N_REALS, N_STRINGS, slot};
 
 /// FNV-1a, 64 bit: detects truncation and corruption of serialized bytes (not tampering).
@@ -193,8 +194,15 @@ pub(super) fn save(m: &HalfCarModel, out: &mut Vec<u8>) {
     for &x in &m.inputs {
         put_f64(out, x);
     }
+    for &x in m.external.height.iter().chain(&m.external.rate) {
+        put_f64(out, x);
+    }
     put_i32(out, m.plant.mode as i32);
-    if m.initialized {
+    if m.initialized && m.plant.profile != RoadProfile::Table {
+        // A generated road is a pure function of the stores (regenerated on restore, to the
+        // bit); the inputs profile has none.
+        put_str(out, "");
+    } else if m.initialized {
         // The road actually in use, not its file name: the file may change or vanish. The CSV
         // form is the one Road::parse reads back bit-identical.
         put_str(out, &m.plant.road.to_csv(""));
@@ -228,6 +236,16 @@ pub(super) fn restore(m: &mut HalfCarModel, bytes: &[u8]) -> Result<(), String> 
         r.f64("the speed the model continues from")?,
         r.f64("the pitch moment the model continues from")?,
     ];
+    let mut external = [0.0; 4];
+    for (x, what) in external.iter_mut().zip([
+        "road_height_input_front",
+        "road_height_input_rear",
+        "d(road_height_input_front)/dt",
+        "d(road_height_input_rear)/dt",
+    ]) {
+        *x = r.f64(what)?;
+        params::check_finite(what, *x)?;
+    }
     params::check_speed(inputs[0])?;
     params::check_finite("pitch_moment", inputs[1])?;
     let mode_value = r.i32("damper mode")?;
@@ -238,11 +256,19 @@ pub(super) fn restore(m: &mut HalfCarModel, bytes: &[u8]) -> Result<(), String> 
             integers.get(slot::DAMPER_MODE)
         ));
     }
+    let profile = RoadProfile::from_value(integers.get(slot::ROAD_PROFILE).copied().unwrap_or(0))?;
     let road = if initialized {
         let text = r.str("the road table")?;
-        let road = Road::parse(text, "road table")?;
+        if profile != RoadProfile::Table && !text.is_empty() {
+            return Err("a road table is saved with a generated or input road".into());
+        }
+        let road = match profile {
+            RoadProfile::Table => Road::parse(text, "road table")?,
+            RoadProfile::Iso8608 => road_source::generate(&integers, &reals)?.0,
+            RoadProfile::Inputs => Road::flat(),
+        };
         // Only the form `save` writes: a state then serializes back to the very same bytes.
-        if road.to_csv("") != text {
+        if profile == RoadProfile::Table && road.to_csv("") != text {
             return Err("the road table is not in the form this FMU writes".into());
         }
         Some(road)
@@ -255,6 +281,10 @@ pub(super) fn restore(m: &mut HalfCarModel, bytes: &[u8]) -> Result<(), String> 
     restored.reals = reals;
     restored.integers = integers;
     restored.strings = strings;
+    restored.external = ExternalRoad {
+        height: [external[0], external[1]],
+        rate: [external[2], external[3]],
+    };
     match road {
         // The same construction as fmi2ExitInitializationMode, hence the same car, controller
         // and preview kernel as the saved model had (all are pure functions of the stores).

@@ -26,11 +26,16 @@ OTHER_CAR = {"sprung_mass": 1500.0, "cg_to_front_axle": 1.3, "tire_stiffness_fro
 # Absolute perturbation per kind of known: far above round-off of the value, far below any
 # change of regime (a 1 mm road segment, actuator saturation).
 STEP = {"state": 1e-7, "distance_travelled": 1e-6, "vehicle_speed": 1e-5, "pitch_moment": 1e-3,
-        "time": 1e-6}
+        "time": 1e-6, "road_height_input_front": 1e-7, "road_height_input_rear": 1e-7}
+# road_profile = 3 reads the road heights from the inputs: their dependencies show only there.
+ROAD_INPUTS = {"road_profile": 3}
 # Central differences of a function that is linear in the known are exact up to round-off:
 # values up to ~1e4 (tire loads, N) over steps of 1e-7 leave ~1e-8 relative; 1e-6 is safe and
 # still far below any real change of a factor (a 10 % parameter change moves it by 1e-1).
 KIND_RTOL = 1e-6
+# Parameter sets probed: each a group for the `fixed`/`tunable` kinds.
+LABELS = (("default", {}), ("other car", OTHER_CAR), ("road inputs", ROAD_INPUTS),
+          ("other car on road inputs", {**OTHER_CAR, **ROAD_INPUTS}))
 
 
 def _operating_points():
@@ -48,7 +53,9 @@ def _operating_points():
         x[10:18] = rng.normal(0.0, 1e-2, 8)    # Wk filter
         x[18:20] = (0.3, 0.05)                 # ∫a_w² dt, ∫a_w⁴ dt
         points.append((x, {"vehicle_speed": float(rng.uniform(5.0, 20.0)),
-                           "pitch_moment": float(rng.normal(0.0, 300.0))}, 2.0))
+                           "pitch_moment": float(rng.normal(0.0, 300.0)),
+                           "road_height_input_front": float(rng.normal(0.0, 2e-3)),
+                           "road_height_input_rear": float(rng.normal(0.0, 2e-3))}, 2.0))
     return points
 
 
@@ -63,7 +70,10 @@ class _Probe:
         self.fmu.setupExperiment(startTime=0.0)
         self.fmu.setInteger([vr["damper_mode"]], [mode])
         for name, value in params.items():
-            self.fmu.setReal([vr[name]], [value])
+            if isinstance(value, int):
+                self.fmu.setInteger([vr[name]], [value])
+            else:
+                self.fmu.setReal([vr[name]], [value])
         self.fmu.enterInitializationMode()
         self.fmu.exitInitializationMode()
         while self.fmu.newDiscreteStates()[0]:
@@ -152,7 +162,7 @@ def probed(unzipped, model_description, vr):
     knowns = _knowns(model_description)
     points = _operating_points()
     results = {}
-    for label, params in (("default", {}), ("other car", OTHER_CAR)):
+    for label, params in LABELS:
         for mode in MODES:
             probe = _Probe(unzipped, model_description, vr, mode, params)
             try:
@@ -200,7 +210,7 @@ def test_declared_kinds_hold(probed):
                 continue
             # constant: one factor everywhere; fixed/tunable: one factor per parameter set.
             groups = [list(results.values())] if kind == "constant" else \
-                [[results[key] for key in results if key[0] == label] for label in ("default", "other car")]
+                [[results[key] for key in results if key[0] == label] for label, _ in LABELS]
             for group in groups:
                 factors = np.array([s[known][j] for slopes, _ in group for s in slopes])
                 ref = factors[0]
