@@ -479,3 +479,82 @@ fn co_simulation_series_agree_across_platforms() {
         a.len() * columns
     );
 }
+
+/// FNV-1a 64 over the little-endian bits of `values`.
+fn fnv1a64(values: &[f64]) -> u64 {
+    let mut hash = 0xcbf2_9ce4_8422_2325u64;
+    for v in values {
+        for b in v.to_bits().to_le_bytes() {
+            hash = (hash ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+    hash
+}
+
+/// The heights of a generated ISO 8608 road (road_profile = 2), read through road_height_front
+/// every 1 ms at 50 m/s, i.e. on the road's 0.05 m grid, from this platform's binary.
+fn generated_road_heights(import: &Fmi2Import) -> Vec<f64> {
+    let mut cs: InstanceCS = import
+        .instantiate_cs("importer_road", false, false)
+        .expect("fmi2Instantiate (CS)");
+    cs.setup_experiment(None, 0.0, None)
+        .expect("fmi2SetupExperiment");
+    let int = |name| vr(import, name);
+    cs.set_integer(
+        &[
+            int("damper_mode"),
+            int("road_profile"),
+            int("road_class"),
+            int("road_seed"),
+        ],
+        &[PASSIVE, 2, 4, 20_261_217],
+    )
+    .expect("set the road's Integer parameters");
+    cs.set_real(
+        &[vr(import, "vehicle_speed"), vr(import, "road_length")],
+        &[50.0, 250.0],
+    )
+    .expect("set the speed and road_length");
+    Common::enter_initialization_mode(&mut cs).expect("fmi2EnterInitializationMode");
+    Common::exit_initialization_mode(&mut cs).expect("fmi2ExitInitializationMode");
+    let road = [vr(import, "road_height_front")];
+    let mut heights = Vec::new();
+    let mut y = [0.0];
+    for k in 0..5000 {
+        cs.get_real(&road, &mut y).expect("get road_height_front");
+        heights.push(y[0]);
+        cs.do_step(k as f64 * 1e-3, 1e-3, true)
+            .expect("fmi2DoStep on the generated road");
+    }
+    heights
+}
+
+/// The generated road is the same to the bit on every platform (issue 10): the Linux run
+/// writes the fingerprint of 5000 heights (250 m of a class D road) to
+/// `<series dir>/<platform>-road.txt`, the Wine run (HALFCAR_COMPARE_PLATFORM=linux64)
+/// compares its own with it. The generator uses no libm function, so no tolerance.
+#[test]
+#[ignore = "needs the packaged FMU: cargo xtask fmu, then cargo test --test importer -- --ignored"]
+fn generated_road_bits_agree_across_platforms() {
+    let import = import();
+    let heights = generated_road_heights(&import);
+    // Not a flat road: the class D heights move by centimetres.
+    let spread = heights.iter().fold(0.0_f64, |m, h| m.max(h.abs()));
+    assert!(spread > 1e-3, "largest |height| {spread} m");
+    let text = format!("{:016x}\n", fnv1a64(&heights));
+    let dir = series_dir();
+    std::fs::create_dir_all(&dir).unwrap();
+    let mine = dir.join(format!("{PLATFORM}-road.txt"));
+    std::fs::write(&mine, &text).unwrap();
+    eprintln!("wrote {} ({})", mine.display(), text.trim());
+    let Some(other) = std::env::var_os("HALFCAR_COMPARE_PLATFORM") else {
+        return;
+    };
+    let other = dir.join(format!("{}-road.txt", other.to_string_lossy()));
+    let theirs = std::fs::read_to_string(&other)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", other.display()));
+    assert_eq!(
+        text, theirs,
+        "the generated road's heights differ between {PLATFORM} and the other platform"
+    );
+}

@@ -2,8 +2,8 @@
 
 1. The road itself: its displacement PSD by Welch against Gd(n) = Gd(n0)·(n/n0)^(−w) per
    class, the waviness by a log-log fit, and the seed (same seed, same bits; other seed,
-   other road). The road is read through the FMU's road_height_front output on the 0.05 m
-   grid (V = 50 m/s, 1 ms output interval).
+   other road). The road is read through the FMU's road_height_front output on its 0.05 m
+   grid (a Model Exchange instance whose travelled distance is set to each grid point).
 2. Ride comfort in the frequency domain: the half-car's transfer function from one road track
    (rear wheel (L1+L2)/V later) to body heave acceleration, built here from M, C, K written
    anew from DESIGN §3.1, times ISO 2631-1 Wk written here (Annex A), integrated against the
@@ -23,7 +23,10 @@ import numpy as np
 import pytest
 import scipy.signal as sg
 
+from ctypes import POINTER
+
 import fmpy
+from fmpy.fmi2 import FMU2Model, fmi2Real
 
 from fmu_helpers import FIGURES
 
@@ -41,31 +44,52 @@ def gd(n, cls, w=2.0):
 
 # ----------------------------------------------------------------------------- the road
 
-ROAD_SPEED = 50.0  # m/s: one 0.05 m grid step per 1 ms output interval
 PSD_LENGTH = 3000.0  # m
 NPERSEG = 4096  # 204.8 m segments: 0.00488 cycle/m resolution
 
 
-def _road(unzipped, cls, seed, waviness=2.0, length=PSD_LENGTH):
-    """Grid heights under the front wheel, m (passive car: the road does not depend on it)."""
-    stop = length / ROAD_SPEED
-    r = fmpy.simulate_fmu(str(unzipped), fmi_type="CoSimulation", start_time=0.0, stop_time=stop,
-                          output_interval=1e-3, output=["road_height_front", "distance_travelled"],
-                          start_values={"damper_mode": 1, "vehicle_speed": ROAD_SPEED,
-                                        "road_profile": 2, "road_class": cls, "road_seed": seed,
-                                        "road_length": length, "road_waviness": waviness})
-    # Sampled exactly on the grid (distance k·0.05 m up to ~1e-12 m of round-off).
-    np.testing.assert_allclose(r["distance_travelled"], DX * np.arange(len(r)), atol=1e-8)
-    return np.asarray(r["road_height_front"])
+def _road(unzipped, md, vr, cls, seed, waviness=2.0, length=PSD_LENGTH):
+    """Grid heights under the front wheel, m: a Model Exchange instance with its travelled
+    distance set to each grid point in turn, so no car is driven over the road (a linear
+    car on class H would leave its small-angle model)."""
+    fmu = FMU2Model(guid=md.guid, unzipDirectory=str(unzipped),
+                    modelIdentifier=md.modelExchange.modelIdentifier, instanceName="road")
+    fmu.instantiate()
+    try:
+        fmu.setupExperiment(startTime=0.0)
+        fmu.setInteger([vr["damper_mode"], vr["road_profile"], vr["road_class"], vr["road_seed"]],
+                       [1, 2, cls, seed])
+        fmu.setReal([vr["road_length"], vr["road_waviness"]], [length, waviness])
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        while fmu.newDiscreteStates()[0]:
+            pass
+        fmu.enterContinuousTimeMode()
+        x = np.zeros(20)
+        px = x.ctypes.data_as(POINTER(fmi2Real))
+        heights = np.empty(int(round(length / DX)) + 1)
+        road_vr = [vr["road_height_front"]]
+        for k in range(len(heights)):
+            x[8] = k * DX
+            fmu.setContinuousStates(px, len(x))
+            heights[k] = fmu.getReal(road_vr)[0]
+        fmu.terminate()
+    finally:
+        fmu.freeInstance()
+        fmu.freeLibrary()
+    return heights
 
 
 _ROADS = {}
 
 
-def road(unzipped, cls, seed=1, waviness=2.0):
+def road(unzipped, md, vr, cls, seed=None, waviness=2.0):
+    """The road of `cls`; its own seed per class by default, so the classes are independent
+    samples (with one seed they would be one road scaled)."""
+    seed = cls if seed is None else seed
     key = (cls, seed, waviness)
     if key not in _ROADS:
-        _ROADS[key] = _road(unzipped, cls, seed, waviness)
+        _ROADS[key] = _road(unzipped, md, vr, cls, seed, waviness)
     return _ROADS[key]
 
 
@@ -81,10 +105,11 @@ def _octaves():
     while lo * 2 <= 2.0:
         yield lo, lo * 2
         lo *= 2
+    yield lo, 2.75
 
 
 @pytest.mark.parametrize("cls", [1, 2, 3, 4, 5, 6, 7, 8], ids=list("ABCDEFGH"))
-def test_road_psd_matches_iso8608_per_octave(unzipped, cls):
+def test_road_psd_matches_iso8608_per_octave(unzipped, model_description, vr, cls):
     """Welch with K = 2·L/nperseg − 1 half-overlapping Hann segments: each bin is χ² with
     ≈ 2K·0.95 degrees of freedom (Hann at 50 % overlap), relative std 1/√(0.95K) ≈ 0.19 at
     K = 28. An octave band of M bins averages ≈ M/2 independent bins (adjacent Hann bins are
@@ -92,7 +117,7 @@ def test_road_psd_matches_iso8608_per_octave(unzipped, cls):
     band is checked within 4 of those std plus 3 % for the slope of Gd across a bin and the
     Hann leakage of a steep spectrum. The random-phase road (fixed line amplitudes) has less
     spread than a Gaussian road, so the bound is conservative."""
-    h = road(unzipped, cls)
+    h = road(unzipped, model_description, vr, cls)
     n, p = _welch(h)
     k = 2 * len(h) // NPERSEG - 1
     rows = []
@@ -110,11 +135,11 @@ def test_road_psd_matches_iso8608_per_octave(unzipped, cls):
 
 
 @pytest.mark.parametrize("waviness", [2.0, 2.5])
-def test_waviness_by_log_log_fit(unzipped, waviness):
+def test_waviness_by_log_log_fit(unzipped, model_description, vr, waviness):
     """Least squares of ln P on ln n over 0.02–2 cycle/m: ln P of a χ²(2K) bin has std
     ≈ 1/√K (0.19), so over N ≈ 400 bins spread over σ(ln n) ≈ 1.2 the slope has std
     ≈ 0.19/(√400·1.2) ≈ 0.008 (more with the correlation of adjacent bins); 0.05 is ≥ 4 std."""
-    h = road(unzipped, 3, waviness=waviness)
+    h = road(unzipped, model_description, vr, 3, waviness=waviness)
     n, p = _welch(h)
     sel = (n >= 0.02) & (n <= 2.0)
     slope, _ = np.polyfit(np.log(n[sel]), np.log(p[sel]), 1)
@@ -122,14 +147,18 @@ def test_waviness_by_log_log_fit(unzipped, waviness):
     assert abs(-slope - waviness) < 0.05, -slope
 
 
-def test_same_seed_same_road_other_seed_other_road(unzipped):
-    a = road(unzipped, 3, seed=1)
-    b = _road(unzipped, 3, 1)
-    c = road(unzipped, 3, seed=2)
+def test_same_seed_same_road_other_seed_other_road(unzipped, model_description, vr):
+    md = model_description
+    a = road(unzipped, md, vr, 3, seed=1)
+    b = _road(unzipped, md, vr, 3, 1)
+    c = road(unzipped, md, vr, 3, seed=2)
     assert np.array_equal(a, b), "the same seed must give the same bits"
     assert np.mean(a == c) < 0.01, "another seed must give another road"
-    # Not merely shifted or scaled: the two roads are uncorrelated.
-    assert abs(np.corrcoef(a, c)[0, 1]) < 0.1
+    # Not merely shifted or scaled: the two roads are uncorrelated. Their slopes are: the
+    # slope spectrum n²·Gd is flat over 0.011–2.83 cycle/m, so 3 km hold ≈ 8500 independent
+    # lines and the sample correlation has std ≈ 0.011 (the heights, dominated by the ~60
+    # longest waves, would scatter by 0.13); 0.06 is 5 std.
+    assert abs(np.corrcoef(np.diff(a), np.diff(c))[0, 1]) < 0.06
 
 
 # ----------------------------------------------------------------------------- comfort
@@ -212,23 +241,29 @@ def predicted_weighted_rms(cls, speed):
     return float(np.sqrt(var)), float(bandwidth)
 
 
-COMFORT_LENGTH = 20000.0  # m per run
-COMFORT_STEP = 0.02  # s communication step (the FMU substeps at internal_step = 0.1 ms)
+COMFORT_TIME = 1500.0  # s of driving per run (a road of V·T + 1 m)
+COMFORT_STEP = 0.05  # s communication step (the FMU substeps at COMFORT_SUBSTEP inside)
+# RK4 substep, s: the CI-time budget. Its local error on the fastest mode that matters (wheel
+# hop, ≈ 10 Hz: ωh = 0.063) is (ωh)⁵/120 ≈ 1e-8 of the amplitude per step, and Wk's 100 Hz
+# band limit (ωh = 0.63) only attenuates content the car barely has there; the comparison
+# below shows the effect stays far inside the statistical tolerance.
+COMFORT_SUBSTEP = 1e-3
 SPEEDS_KMH = (40, 80, 120)
 CLASSES = (1, 2, 3, 4)
 
 
-def measured_weighted_rms(unzipped, cls, speed, length=COMFORT_LENGTH):
+def measured_weighted_rms(unzipped, cls, speed, duration=COMFORT_TIME):
     """The FMU's own integral: weighted_rms_heave_acceleration = √(∫a_w² dt / T) at the end of
-    the road (the car stops reading it 1 m before its end)."""
-    stop = (length - 1.0) / speed
-    stop = COMFORT_STEP * np.floor(stop / COMFORT_STEP)
+    the road (the car stops 1 m before its end)."""
+    stop = COMFORT_STEP * np.floor(duration / COMFORT_STEP)
+    length = speed * stop + 1.0
     r = fmpy.simulate_fmu(str(unzipped), fmi_type="CoSimulation", start_time=0.0, stop_time=stop,
                           output_interval=COMFORT_STEP,
                           output=["weighted_rms_heave_acceleration"],
                           start_values={"damper_mode": 1, "vehicle_speed": speed,
                                         "road_profile": 2, "road_class": cls,
-                                        "road_seed": 100 + cls, "road_length": length})
+                                        "road_seed": 100 + cls, "road_length": length,
+                                        "internal_step": COMFORT_SUBSTEP})
     return float(r["weighted_rms_heave_acceleration"][-1]), float(stop)
 
 
@@ -241,7 +276,7 @@ def test_weighted_rms_on_random_roads_matches_the_frequency_domain(unzipped):
     """Tolerance per run: the mean square over T of a Gaussian process with one-sided PSD S
     has relative std √(1/(B·T)) (B the equivalent bandwidth above), the RMS half of it; 3 of
     those std, plus 1 % for the start from rest and the line spectrum of the generated road
-    against the integral. At 20 km the runs last 600–1800 s and B is a few Hz: 2–4 %."""
+    against the integral. Over T = 1500 s with B of 2–6 Hz: 2.7–3.9 %."""
     rows = []
     for cls in CLASSES:
         for kmh in SPEEDS_KMH:

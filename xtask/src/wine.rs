@@ -1,7 +1,7 @@
 //! The "windows tests (wine)" stage: the Rust integration tests built for
 //! `x86_64-pc-windows-gnu` and run under Wine (cargo's target runner) against the win64 DLL of
-//! the packaged .fmu: the `fmi` importer tests (CS, ME, and the CS series compared with the
-//! Linux run to 1e-12), the state-machine / bad-input matrix, FMU-state serialization, and the
+//! the packaged .fmu: the `fmi` importer tests (CS, ME, the CS series compared with the
+//! Linux run to 1e-12, and a generated ISO 8608 road compared with Linux to the bit), the state-machine / bad-input matrix, FMU-state serialization, and the
 //! Windows forms of the resource-location tests.
 //!
 //! Wine runs headless in its own prefix under target/, so runs do not depend on ~/.wine.
@@ -157,8 +157,9 @@ pub fn run(root: &Path, fmu: &Path) -> Result<()> {
     let series = target.join("platform-series");
     let mut native = cmd::cargo();
     native
-        .args(["test", "--test", "importer", "--", "--ignored", "--exact"])
-        .arg("co_simulation_series_agree_across_platforms")
+        // Both `..._agree_across_platforms` tests: the CS series and the generated road's bits.
+        .args(["test", "--test", "importer", "--", "--ignored"])
+        .arg("agree_across_platforms")
         .env("HALFCAR_FMU", fmu)
         .env("HALFCAR_SERIES_DIR", &series);
     cmd::run_in(&mut native, root)?;
