@@ -4,6 +4,7 @@
 
 mod html;
 pub(crate) mod plots;
+mod random_roads;
 
 pub(crate) use html::STYLE;
 
@@ -27,6 +28,8 @@ pub const STOP_TIME: f64 = 5.0;
 pub const STEP: f64 = 1e-3;
 /// Sweep speeds: 10 to 100 km/h in 1 km/h steps.
 pub const SWEEP_KMH: std::ops::RangeInclusive<u32> = 10..=100;
+/// The FMU's default `actuator_force_limit`, N: what "saturated" means in the road runs.
+const ACTUATOR_FORCE_LIMIT: f64 = 3000.0;
 /// Worker threads of the sweep, each with its own FMU instance (the CI machines have 2 cores).
 const THREADS: usize = 2;
 
@@ -132,6 +135,21 @@ pub fn run(root: &Path) -> Result<()> {
     for f in &figures {
         plots::write(f, &report_dir)?;
     }
+
+    let t = Instant::now();
+    let road_rows = random_roads::run(&runner, ACTUATOR_FORCE_LIMIT)?;
+    random_roads::write_csv(&road_rows, &report_dir.join("iso8608.csv"))?;
+    println!("\nxtask demo: ISO 8608 roads, ratios to passive (st = self_tuning)");
+    print!("{}", random_roads::ratio_table(&road_rows));
+    let road_figures = random_roads::figures(&road_rows);
+    for f in &road_figures {
+        plots::write(f, &report_dir)?;
+    }
+    println!(
+        "  {} ISO 8608 runs in {:.1} s",
+        road_rows.len(),
+        t.elapsed().as_secs_f64()
+    );
     let timing = Timing {
         runs: sweep.rows.len(),
         sweep_s,
@@ -147,6 +165,7 @@ pub fn run(root: &Path) -> Result<()> {
             claims: &claims,
             timing: &timing,
             fmu: &fmu,
+            random_roads: &random_roads::html(&road_rows, &road_figures),
         },
     )?;
     println!(

@@ -383,6 +383,20 @@ pub fn render(info: &ModelInfo) -> String {
         }
         let _ = writeln!(w, "</table>");
     }
+    if info.variable("road_profile").is_some() {
+        let _ = writeln!(
+            w,
+            "<h2>Road sources (<code>road_profile</code>)</h2>\n<p>1 = <code>table</code>: the \
+             CSV file <code>road_table</code>. 2 = <code>iso8608</code>: an ISO 8608 random road \
+             generated at initialisation from <code>road_class</code> (1&ndash;8 = A&ndash;H), \
+             <code>road_seed</code>, <code>road_length</code> and <code>road_waviness</code>, \
+             the same bits for the same seed on every platform. 3 = <code>inputs</code>: the \
+             road heights are the inputs <code>road_height_input_front</code>/<code>_rear</code>, \
+             their rates the input derivatives of the next step (0 without one). With road \
+             inputs there is no road ahead to preview: <code>self_tuning</code> and \
+             <code>semi_active</code> run the LQR feedback without the preview feed-forward.</p>"
+        );
+    }
     let _ = writeln!(w, "<h2>Variables</h2>");
     let known: Vec<&str> = GROUPS.iter().map(|g| g.0).collect();
     let mut groups: Vec<(String, String)> = GROUPS

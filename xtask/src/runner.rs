@@ -75,6 +75,15 @@ pub struct Case {
     pub step: f64,
 }
 
+/// Start values a run sets beyond its [`Case`], by variable name.
+#[derive(Debug, Clone, Default)]
+pub struct Start {
+    /// Integer parameters.
+    pub integers: Vec<(&'static str, i32)>,
+    /// Real parameters.
+    pub reals: Vec<(&'static str, f64)>,
+}
+
 /// Recorded outputs at every communication point, column-major.
 #[derive(Debug, Clone)]
 pub struct Series {
@@ -142,6 +151,12 @@ impl Runner {
 
     /// Runs one case in Co-Simulation and returns the outputs at every communication point.
     pub fn run(&self, case: &Case) -> Result<Series> {
+        self.run_with(case, &Start::default())
+    }
+
+    /// [`Runner::run`] with further start values (e.g. a generated road) set before
+    /// initialisation.
+    pub fn run_with(&self, case: &Case, start: &Start) -> Result<Series> {
         if !(case.step > 0.0 && case.stop_time > 0.0) {
             return Err(format!("bad case {case:?}: step and stop time must be > 0").into());
         }
@@ -157,6 +172,20 @@ impl Runner {
             .map_err(|e| ctx("fmi2SetInteger(damper_mode)", 0.0, e))?;
         inst.set_real(&[self.vehicle_speed], &[case.speed])
             .map_err(|e| ctx("fmi2SetReal(vehicle_speed)", 0.0, e))?;
+        let md = self.import.model_description();
+        let vr = |name: &str| {
+            md.model_variable_by_name(name)
+                .map(|v| v.value_reference)
+                .map_err(|e| format!("{label}: {name}: {e}"))
+        };
+        for &(name, value) in &start.integers {
+            inst.set_integer(&[vr(name)?], &[value])
+                .map_err(|e| ctx(&format!("fmi2SetInteger({name})"), 0.0, e))?;
+        }
+        for &(name, value) in &start.reals {
+            inst.set_real(&[vr(name)?], &[value])
+                .map_err(|e| ctx(&format!("fmi2SetReal({name})"), 0.0, e))?;
+        }
         // FmiInstance's version also calls fmi2SetupExperiment with the stop time.
         FmiInstance::enter_initialization_mode(&mut inst, None, 0.0, Some(case.stop_time))
             .map_err(|e| ctx("fmi2EnterInitializationMode", 0.0, e))?;

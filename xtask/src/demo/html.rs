@@ -22,6 +22,8 @@ pub struct Report<'a> {
     pub timing: &'a Timing,
     /// The .fmu that was run.
     pub fmu: &'a Path,
+    /// The ISO 8608 section (HTML), its figures written beside index.html.
+    pub random_roads: &'a str,
 }
 
 /// `s` with the HTML special characters escaped.
@@ -64,6 +66,7 @@ pub fn write(path: &Path, r: &Report) -> Result<()> {
     model(&mut h);
     figures(&mut h, r);
     tables(&mut h, r.sweep);
+    h.push_str(r.random_roads);
     files(&mut h, r);
     coupled_link(&mut h, path);
     h.push_str("</body>\n</html>\n");

@@ -46,6 +46,14 @@ pub enum Mark {
         label: String,
         color: RGBColor,
     },
+    /// The band from `lo` to `hi`, shaded (overlapping bands add up), with a legend entry; it
+    /// does not widen the y range.
+    Band {
+        lo: f64,
+        hi: f64,
+        label: String,
+        color: RGBColor,
+    },
 }
 
 /// One chart: curves sharing axes.
@@ -147,7 +155,7 @@ fn draw<DB: DrawingBackend>(
             .flat_map(|l| l.points.iter().map(|q| q.1))
             .chain(p.marks.iter().filter_map(|m| match m {
                 Mark::HLine { y, .. } | Mark::Below { y, .. } => Some(*y),
-                Mark::VLine { .. } => None,
+                Mark::VLine { .. } | Mark::Band { .. } => None,
             }));
         let (y0, y1) = p.y_limits.unwrap_or_else(|| padded(ys));
         let mut chart = ChartBuilder::on(area)
@@ -184,6 +192,27 @@ fn draw<DB: DrawingBackend>(
                         .legend(move |(x, y)| {
                             Rectangle::new([(x, y - 5), (x + 20, y + 5)], c.mix(0.25).filled())
                         });
+                }
+                Mark::Band {
+                    lo,
+                    hi,
+                    label,
+                    color,
+                } => {
+                    let c = *color;
+                    let (a, b) = (lo.max(y0), hi.min(y1));
+                    if a < b {
+                        chart
+                            .draw_series(std::iter::once(Rectangle::new(
+                                [(x0, a), (x1, b)],
+                                c.mix(0.15).filled(),
+                            )))
+                            .map_err(err)?
+                            .label(label.as_str())
+                            .legend(move |(x, y)| {
+                                Rectangle::new([(x, y - 5), (x + 20, y + 5)], c.mix(0.3).filled())
+                            });
+                    }
                 }
                 Mark::HLine { y, label, color } => {
                     let c = *color;
