@@ -1,7 +1,9 @@
 //! The bytes of a [`HalfCarModel`] in an FMU state, and the bounds-checked codec they are written
 //! with. The payload holds what decides the future: the value stores (every parameter, input
-//! and state), the clocks, the initialised flag, the pending input derivatives, the damper mode
-//! and the road table itself (the file on disk may have changed since). The car, the
+//! and state), the clocks, the initialised flag, the pending input derivatives (the road
+//! inputs' too), the damper mode and the road table itself (the file on disk may have changed
+//! since); a generated ISO 8608 road is not stored but regenerated from the parameters, which
+//! gives the same bits. The car, the
 //! controller and the preview kernel are rebuilt from those exactly as initialisation builds
 //! them, which is deterministic, so the restored model continues bit for bit.
 //!

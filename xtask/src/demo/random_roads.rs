@@ -11,15 +11,20 @@ use crate::runner::{Case, DamperMode, Runner, Series, Start};
 use plotters::style::RGBColor;
 use std::fmt::Write as _;
 use std::path::Path;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::thread;
 use std::time::Instant;
 
 /// Road classes driven (1–4 = A–D).
 pub const CLASSES: [i32; 4] = [1, 2, 3, 4];
-/// Speeds, km/h.
-pub const SPEEDS_KMH: [f64; 5] = [40.0, 60.0, 80.0, 100.0, 120.0];
-/// Driving time per run, s: long enough for the RMS to settle within ≈ 1/√(B·T) ≈ 7 %
-/// (B ≈ 3 Hz), the same road for every mode so the ratios scatter much less.
-pub const DRIVE_TIME: f64 = 60.0;
+/// Speeds, km/h (those of the frequency-domain test).
+pub const SPEEDS_KMH: [f64; 3] = [40.0, 80.0, 120.0];
+/// Driving time per run, s: the RMS settles within ≈ ½/√(B·T) ≈ 6 % (B ≈ 3 Hz); every mode
+/// drives the same road, so the ratios between modes scatter much less.
+pub const DRIVE_TIME: f64 = 20.0;
+/// Worker threads, each with its own FMU instance.
+const THREADS: usize = 2;
 /// Communication step, s.
 pub const STEP: f64 = 1e-3;
 /// Seed of every road (one road per class; the class only scales it).
@@ -83,52 +88,92 @@ fn row(class: i32, speed_kmh: f64, mode: DamperMode, s: &Series, limit: f64) -> 
     }
 }
 
-/// Runs every (class, speed, mode) once, printing a progress line per run.
+/// Runs every (class, speed, mode) once on [`THREADS`] threads, printing a progress line per
+/// run; the rows come back in (class, speed, mode) order.
 pub fn run(runner: &Runner, force_limit: f64) -> Result<Vec<RoadRow>> {
-    let total = CLASSES.len() * SPEEDS_KMH.len() * DamperMode::ALL.len();
+    let jobs: Vec<(i32, f64, DamperMode)> = CLASSES
+        .iter()
+        .flat_map(|&c| {
+            SPEEDS_KMH
+                .iter()
+                .flat_map(move |&v| DamperMode::ALL.map(|m| (c, v, m)))
+        })
+        .collect();
+    let total = jobs.len();
     println!(
-        "\nxtask demo: ISO 8608 roads, classes A-D at {}-{} km/h, {total} runs of {DRIVE_TIME} s",
+        "\nxtask demo: ISO 8608 roads, classes A-D at {}-{} km/h, {total} runs of {DRIVE_TIME} s \
+         on {THREADS} threads",
         SPEEDS_KMH[0],
         SPEEDS_KMH[SPEEDS_KMH.len() - 1]
     );
     let started = Instant::now();
-    let mut rows = Vec::with_capacity(total);
-    for class in CLASSES {
-        for kmh in SPEEDS_KMH {
-            let speed = kmh / 3.6;
-            let start = Start {
-                integers: vec![
-                    ("road_profile", 2),
-                    ("road_class", class),
-                    ("road_seed", SEED),
-                ],
-                reals: vec![("road_length", speed * DRIVE_TIME + 10.0)],
-            };
-            for mode in DamperMode::ALL {
-                let case = Case {
-                    mode,
-                    speed,
-                    stop_time: DRIVE_TIME,
-                    step: STEP,
-                };
-                let t = Instant::now();
-                let s = runner.run_with(&case, &start)?;
-                let r = row(class, kmh, mode, &s, force_limit);
-                println!(
-                    "  road {} {kmh:>3.0} km/h {:<11} a_w {} m/s2, VDV {}, {:.1} s ({}/{total}, \
-                     {:.0} s elapsed)",
-                    letter(class),
-                    mode.name(),
-                    fixed(r.weighted_rms, 3),
-                    fixed(r.vdv, 2),
-                    t.elapsed().as_secs_f64(),
-                    rows.len() + 1,
-                    started.elapsed().as_secs_f64()
-                );
-                rows.push(r);
-            }
+    let next = AtomicUsize::new(0);
+    let rows = Mutex::new(Vec::with_capacity(total));
+    let first_error: Mutex<Option<String>> = Mutex::new(None);
+    thread::scope(|scope| {
+        for _ in 0..THREADS {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(&(class, kmh, mode)) = jobs.get(i) else {
+                        break;
+                    };
+                    if first_error.lock().expect("no panics holding it").is_some() {
+                        break;
+                    }
+                    let speed = kmh / 3.6;
+                    let start = Start {
+                        integers: vec![
+                            ("road_profile", 2),
+                            ("road_class", class),
+                            ("road_seed", SEED),
+                        ],
+                        reals: vec![("road_length", speed * DRIVE_TIME + 10.0)],
+                    };
+                    let case = Case {
+                        mode,
+                        speed,
+                        stop_time: DRIVE_TIME,
+                        step: STEP,
+                    };
+                    let t = Instant::now();
+                    match runner.run_with(&case, &start) {
+                        Ok(s) => {
+                            let r = row(class, kmh, mode, &s, force_limit);
+                            let mut rows = rows.lock().expect("no panics holding it");
+                            rows.push(r);
+                            println!(
+                                "  road {} {kmh:>3.0} km/h {:<11} a_w {} m/s2, VDV {}, {:.1} s \
+                                 ({}/{total}, {:.0} s elapsed)",
+                                letter(class),
+                                mode.name(),
+                                fixed(r.weighted_rms, 3),
+                                fixed(r.vdv, 2),
+                                t.elapsed().as_secs_f64(),
+                                rows.len(),
+                                started.elapsed().as_secs_f64()
+                            );
+                        }
+                        Err(e) => {
+                            first_error
+                                .lock()
+                                .expect("no panics holding it")
+                                .get_or_insert(e.to_string());
+                        }
+                    }
+                }
+            });
         }
+    });
+    if let Some(e) = first_error.into_inner().expect("threads joined") {
+        return Err(format!("ISO 8608 runs failed: {e}").into());
     }
+    let mut rows = rows.into_inner().expect("threads joined");
+    let key = |r: &RoadRow| {
+        jobs.iter()
+            .position(|&(c, v, m)| c == r.class && v == r.speed_kmh && m == r.mode)
+    };
+    rows.sort_by_key(key);
     Ok(rows)
 }
 
