@@ -182,9 +182,15 @@ impl Runner {
     /// Runs one case in Co-Simulation on a fresh instance and returns the outputs at every
     /// communication point.
     pub fn run(&self, case: &Case) -> Result<Series> {
+        self.run_with(case, &[])
+    }
+
+    /// [`Runner::run`] with further start values by variable name (e.g. a generated road),
+    /// set after the case's own, before initialisation.
+    pub fn run_with(&self, case: &Case, extra: &[(&str, Value)]) -> Result<Series> {
         let label = format!("{} at {:.1} m/s", case.mode.name(), case.speed);
-        let mut inst = self.instantiate(case.mode.name())?;
-        let starts = [
+        let md = self.import.model_description();
+        let mut starts = vec![
             Start {
                 vr: self.damper_mode,
                 value: Value::Integer(case.mode as i32),
@@ -194,6 +200,14 @@ impl Runner {
                 value: Value::Real(case.speed),
             },
         ];
+        for &(name, value) in extra {
+            let vr = md
+                .model_variable_by_name(name)
+                .map(|v| v.value_reference)
+                .map_err(|e| format!("{label}: {name}: {e}"))?;
+            starts.push(Start { vr, value });
+        }
+        let mut inst = self.instantiate(case.mode.name())?;
         self.simulate(&mut inst, &label, &starts, case.stop_time, case.step)
     }
 
