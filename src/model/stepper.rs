@@ -271,6 +271,17 @@ impl ExactStepper {
         z[MOMENT_RATE] = moment[1];
         z[FEEDFORWARD] = feedforward[0];
         z[FEEDFORWARD + 1] = feedforward[1];
+        if z.iter().all(|&v| v == 0.0) {
+            // A car at rest on a level road with no input stays there, exactly: after the
+            // flush has zeroed the decayed states, a long flat stretch costs nothing.
+            return Some(ExactStep {
+                mech: [0.0; 8],
+                wk: [0.0; WK_STATES],
+                energy: 0.0,
+                weighted_energy: 0.0,
+                weighted_dose: 0.0,
+            });
+        }
         if checked && !within(self.force * z) {
             return None;
         }

@@ -122,12 +122,32 @@ fn exact_steps_match_fine_rk4_on_every_state_and_comfort_integral() {
     }
 }
 
+/// Asserts that no state, derivative or Real variable (inputs, parameters and the cached
+/// outputs) of `m` is subnormal at time `t` (s).
+fn assert_no_subnormal(m: &mut HalfCarModel, reals: &[usize], t: f64) {
+    let x = states(m);
+    for (i, v) in x.iter().enumerate() {
+        assert!(!v.is_subnormal(), "state {i} = {v:e} at {t} s");
+    }
+    let mut dx = [0.0; N_STATES];
+    m.derivatives(&mut dx);
+    for (i, v) in dx.iter().enumerate() {
+        assert!(!v.is_subnormal(), "derivative {i} = {v:e} at {t} s");
+    }
+    for &s in reals {
+        let v = m.get_real(s);
+        assert!(!v.is_subnormal(), "Real slot {s} = {v:e} at {t} s");
+    }
+}
+
 #[test]
 fn a_long_self_tuning_run_never_computes_on_subnormals() {
-    // 600 s at 40 km/h: the bump, then flat road, where every state decays towards 0 (body
-    // heave reached 1e-321 m after 300 s before the flush). Substeps of 1 ms (the longest
-    // internal_step allowed, inside RK4's stability limit for this car) keep the run short in
-    // a debug build; the decay rates are the car's, not the integrator's.
+    // 600 s at 40 km/h: the bump (1–1.6 m, both wheels past it before 1 s), then flat road,
+    // where every state decays towards 0 (body heave reached 1e-321 m after 300 s before the
+    // flush). The bump is stepped at 1 ms (RK4 substeps of 1 ms, inside RK4's stability limit
+    // for this car), the flat road by exact steps of 50 ms: the decay rates are the car's,
+    // not the integrator's, so the long steps reach the same subnormal range, and every
+    // communication point is checked.
     let mut m = model(
         DamperMode::SelfTuning,
         Road::paper_bump(),
@@ -139,30 +159,33 @@ fn a_long_self_tuning_run_never_computes_on_subnormals() {
         .map(|v| v.slot)
         .collect();
     let mut smallest = f64::INFINITY;
-    for second in 1..=600 {
-        for _ in 0..10 {
-            m.do_step(0.1).unwrap();
-        }
-        let x = states(&m);
-        for (i, v) in x.iter().enumerate() {
-            assert!(!v.is_subnormal(), "state {i} = {v:e} at {second} s");
-            if *v != 0.0 {
+    let mut track = |m: &mut HalfCarModel, t: f64| {
+        assert_no_subnormal(m, &reals, t);
+        for v in states(m) {
+            if v != 0.0 {
                 smallest = smallest.min(v.abs());
             }
         }
-        let mut dx = [0.0; N_STATES];
-        m.derivatives(&mut dx);
-        for (i, v) in dx.iter().enumerate() {
-            assert!(!v.is_subnormal(), "derivative {i} = {v:e} at {second} s");
-        }
-        for &s in &reals {
-            let v = m.get_real(s);
-            assert!(!v.is_subnormal(), "Real slot {s} = {v:e} at {second} s");
-        }
+    };
+    let bump_steps = 2000;
+    for k in 1..=bump_steps {
+        m.do_step(1e-3).unwrap();
+        track(&mut m, k as f64 * 1e-3);
     }
+    let long_steps = 11_960;
+    for k in 1..=long_steps {
+        m.do_step(0.05).unwrap();
+        track(&mut m, 2.0 + k as f64 * 0.05);
+    }
+    assert!((m.time() - 600.0).abs() < 1e-9, "ended at {} s", m.time());
     // The flush must have had something to do: the car is back at rest to the last bit.
     let x = states(&m);
     assert_eq!(&x[..8], &[0.0; 8], "mechanical states at 600 s: {x:?}");
+    // And the decay did pass through the range where subnormals would have appeared.
+    assert!(
+        smallest < 1e-25,
+        "smallest non-zero state magnitude: {smallest:e}"
+    );
     eprintln!("smallest non-zero state magnitude seen: {smallest:e}");
 }
 
