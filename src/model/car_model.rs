@@ -268,7 +268,7 @@ impl Plant {
     }
 
     /// The state after an exact step of `h` s (see [`stepper`]), or None where the step needs
-    /// the RK4 substeps: the semi-active law, a ramping speed (`speed_rate` ≠ 0), a wheel or
+    /// the RK4 substeps: a semi-active region switch, a ramping speed (`speed_rate` ≠ 0), a wheel or
     /// (self-tuning) a preview window meeting a road breakpoint within the step, or a
     /// saturating actuator.
     fn exact_step(
@@ -304,18 +304,21 @@ impl Plant {
                 }
                 (LinearLaw::Passive, [0.0; 2], f64::INFINITY)
             }
-            (DamperMode::SelfTuning, Some(c)) => {
+            (DamperMode::SelfTuning | DamperMode::SemiActive, Some(c)) => {
                 // Every window lies within [rear wheel, front wheel + preview] over the step.
                 let ahead = front + travel + self.control.preview_distance.max(0.0);
                 if self.crosses_breakpoint(front - wheelbase - SEGMENT_LOOKAHEAD, ahead) {
                     return None;
                 }
                 let ff = c.feedforward(&self.road, front);
-                (
-                    LinearLaw::Feedback(c.gain()),
-                    ff,
-                    self.control.actuator_force_limit,
-                )
+                let law = if self.mode == DamperMode::SemiActive {
+                    // The stepper finds the region pair at the step start.
+                    let damping = [self.control.damping_min, self.control.damping_max];
+                    LinearLaw::SemiActive(c.gain(), damping, [stepper::Region::Demand; 2])
+                } else {
+                    LinearLaw::Feedback(c.gain())
+                };
+                (law, ff, self.control.actuator_force_limit)
             }
             _ => return None,
         };
@@ -644,6 +647,11 @@ impl HalfCarModel {
         self.initialized = true;
         self.outputs_valid = false;
         Ok(())
+    }
+
+    /// Exact Co-Simulation steps taken so far (the rest went through the RK4 substeps).
+    pub fn exact_steps(&self) -> u64 {
+        self.plant.exact.taken()
     }
 
     /// The current state-feedback gain K, once initialised.

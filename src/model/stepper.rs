@@ -24,9 +24,15 @@
 //! −K·xr closes the loop inside F. The force is checked at the step's ends and at every
 //! Gauss node; where it nears the limit the step is redone by RK4.
 //!
+//! The semi-active projection u_i = −c_i·v_i, c_i = clamp(−d_i/v_i, c_min, c_max), is linear
+//! on each of its three regions per corner (the demand passes; c_min; c_max): the region pair
+//! at the step start gives the law of the step, cached per pair in a few slots, and the step
+//! is kept only if the switching functions v_i, d_i + c_min·v_i and d_i + c_max·v_i (linear
+//! in the state) keep their signs, clear of 0 by a bending margin, at every checked point.
+//!
 //! Steps where a wheel or a preview window meets a breakpoint (the paper bump, 1 mm apart),
-//! a ramping speed, the semi-active law and saturated stretches fall back to the RK4 substeps
-//! of [`super::solver`].
+//! a ramping speed, a semi-active switch and saturated stretches fall back to the RK4
+//! substeps of [`super::solver`].
 
 use super::comfort::{WK_STATES, WeightingFilter};
 use super::halfcar::{Forces, HalfCar, MechState, RATE, RoadInput};
@@ -91,8 +97,23 @@ pub fn flush_negligible<const N: usize>(x: &mut [f64; N], nominal: &[f64; N]) {
 }
 
 /// What an exact propagation was prepared for: step length (s), speed (m/s), sub-intervals,
-/// and whether the self-tuning law closes the loop.
-type Key = (f64, f64, usize, bool);
+/// and the law ([`LinearLaw::tag`]).
+type Key = (f64, f64, usize, u8);
+
+/// Discretisations kept at once: the passive or self-tuning one, or the last few region
+/// pairs of the semi-active damper (a car on a rough stretch moves between 2–3 of them).
+const SLOTS: usize = 4;
+
+/// Which piece of the semi-active projection a corner is on (see [`super::damper::semi_active`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Region {
+    /// c_min ≤ −demand/v ≤ c_max: the force is the demand.
+    Demand = 0,
+    /// −demand/v < c_min: u = −c_min·v.
+    Softest = 1,
+    /// −demand/v > c_max: u = −c_max·v.
+    Hardest = 2,
+}
 
 /// The damper law of an exact step: the linear part of u = −K·xr + u_ff (self-tuning while
 /// unsaturated) or none (passive).
@@ -102,12 +123,41 @@ pub enum LinearLaw<'a> {
     Passive,
     /// u = −K·xr + u_ff with this gain K, N per unit of xr.
     Feedback(&'a SMatrix<f64, 2, 8>),
+    /// The demand −K·xr + u_ff projected onto a damper in [c_min, c_max] (N·s/m), on the
+    /// given region per corner.
+    SemiActive(&'a SMatrix<f64, 2, 8>, [f64; 2], [Region; 2]),
 }
 
-/// The cached exact discretisation of the car under a linear law for one key; derived data,
-/// rebuilt whenever the key or the parameters change (never serialised).
+impl LinearLaw<'_> {
+    /// The law's part of the cache key: 0 passive, 1 self-tuning, 2 + 3·front + rear region.
+    fn tag(&self) -> u8 {
+        match self {
+            Self::Passive => 0,
+            Self::Feedback(_) => 1,
+            Self::SemiActive(_, _, [a, b]) => 2 + 3 * *a as u8 + *b as u8,
+        }
+    }
+}
+
+/// The region of one corner from its demand `d` (N) and relative velocity `v` (m/s), as
+/// [`super::damper::semi_active`] decides it (|v| < 1e-9 m/s: the softest setting).
+pub fn region(d: f64, v: f64, c_min: f64, c_max: f64) -> Region {
+    if v.abs() < 1e-9 {
+        return Region::Softest;
+    }
+    let c = -d / v;
+    if c < c_min {
+        Region::Softest
+    } else if c > c_max {
+        Region::Hardest
+    } else {
+        Region::Demand
+    }
+}
+
+/// The exact discretisation of the car under a linear law for one key; derived data.
 #[derive(Debug, Clone)]
-pub struct ExactStepper {
+struct Discretisation {
     key: Option<Key>,
     /// The rows of e^{F·h_sub} (h_sub = h / sub-intervals) that move the car and the Wk
     /// filter; the inputs below them are propagated in closed form.
@@ -118,13 +168,22 @@ pub struct ExactStepper {
     /// Gauss node, and the node weights times h_sub / 2 (s).
     heave_rows: [Augmented; 5],
     weighted_rows: [Augmented; 5],
-    /// Rows giving the actuator forces at each Gauss node, and at a sub-interval's start.
-    force_rows: [SMatrix<f64, 2, AUGMENTED>; 5],
-    force: SMatrix<f64, 2, AUGMENTED>,
+    /// Rows giving the checked signals ([`Checks`]) at each Gauss node, and at a
+    /// sub-interval's start.
+    check_rows: [Checks; 5],
+    check: Checks,
+    /// Bound on the bending of each switching function between two checked points, per unit
+    /// of |z_j| at the sub-interval's start (see [`switching_margins`]).
+    bend: SMatrix<f64, 6, AUGMENTED>,
     weights: [f64; 5],
 }
 
-impl Default for ExactStepper {
+/// The signals an exact step checks, as rows on the augmented state: the demands d1, d2 (N),
+/// the relative velocities v1, v2 (m/s), and the semi-active switching functions
+/// d_i + c_min·v_i and d_i + c_max·v_i (N).
+type Checks = SMatrix<f64, 8, AUGMENTED>;
+
+impl Default for Discretisation {
     fn default() -> Self {
         Self {
             key: None,
@@ -132,11 +191,24 @@ impl Default for ExactStepper {
             sub: 0.0,
             heave_rows: [Augmented::zeros(); 5],
             weighted_rows: [Augmented::zeros(); 5],
-            force_rows: [SMatrix::zeros(); 5],
-            force: SMatrix::zeros(),
+            check_rows: [Checks::zeros(); 5],
+            check: Checks::zeros(),
+            bend: SMatrix::zeros(),
             weights: [0.0; 5],
         }
     }
+}
+
+/// The cached exact discretisations of the car under its linear laws, one per key in a few
+/// fixed slots (no allocation in a step); rebuilt whenever the parameters change (never
+/// serialised).
+#[derive(Debug, Clone, Default)]
+pub struct ExactStepper {
+    slots: [Discretisation; SLOTS],
+    /// The slot the next new key replaces (oldest first).
+    next: usize,
+    /// Exact steps taken so far (a statistic for tests and tools).
+    taken: u64,
 }
 
 /// The end of one exact step: the mechanical and Wk states and the three comfort increments.
@@ -152,16 +224,25 @@ pub struct ExactStep {
     pub weighted_dose: f64,
 }
 
-/// The generator F of the augmented system, the rows giving z̈ and a_w and the matrix giving
-/// the actuator forces, built from the model's own right-hand side and law: both are linear,
-/// so their columns are their values at unit vectors.
+/// The corners' relative velocities v_i = żs_i − żu_i (m/s) of mechanical state `mech`.
+fn relative_velocity(car: &HalfCar, mech: &[f64]) -> [f64; 2] {
+    let (l1, l2) = (car.params.cg_to_front_axle, car.params.cg_to_rear_axle);
+    [
+        mech[RATE] + l1 * mech[RATE + 1] - mech[RATE + 2],
+        mech[RATE] - l2 * mech[RATE + 1] - mech[RATE + 3],
+    ]
+}
+
+/// The generator F of the augmented system, the rows giving z̈ and a_w and the checked
+/// signals, built from the model's own right-hand side and law: both are linear, so their
+/// columns are their values at unit vectors.
 fn generator(
     car: &HalfCar,
     wk: &WeightingFilter,
     law: LinearLaw,
-) -> (Transition, Augmented, Augmented, SMatrix<f64, 2, AUGMENTED>) {
+) -> (Transition, Augmented, Augmented, Checks) {
     let mut f = Transition::zeros();
-    let mut force = SMatrix::<f64, 2, AUGMENTED>::zeros();
+    let mut check = Checks::zeros();
     for j in 0..AUGMENTED {
         let mut mech = MechState::zeros();
         let mut road = RoadInput::default();
@@ -175,11 +256,32 @@ fn generator(
             FEEDFORWARD | 23 => feedforward[j - FEEDFORWARD] = 1.0,
             _ => {}
         }
-        let u = match law {
-            LinearLaw::Passive => Forces::zeros(),
-            LinearLaw::Feedback(k) => feedforward - k * car.relative_state(&mech, &road),
+        let v = relative_velocity(car, mech.as_slice());
+        let (demand, c) = match law {
+            LinearLaw::Passive => (Forces::zeros(), [0.0; 2]),
+            LinearLaw::Feedback(k) => {
+                (feedforward - k * car.relative_state(&mech, &road), [0.0; 2])
+            }
+            LinearLaw::SemiActive(k, c, _) => {
+                (feedforward - k * car.relative_state(&mech, &road), c)
+            }
         };
-        force.set_column(j, &u);
+        let u = match law {
+            LinearLaw::SemiActive(_, c, regions) => {
+                Forces::from(std::array::from_fn(|i| match regions[i] {
+                    Region::Demand => demand[i],
+                    Region::Softest => -c[0] * v[i],
+                    Region::Hardest => -c[1] * v[i],
+                }))
+            }
+            _ => demand,
+        };
+        for i in 0..2 {
+            check[(i, j)] = demand[i];
+            check[(2 + i, j)] = v[i];
+            check[(4 + i, j)] = demand[i] + c[0] * v[i];
+            check[(6 + i, j)] = demand[i] + c[1] * v[i];
+        }
         if !(WK..ROAD_HEIGHT).contains(&j) && j != MOMENT_RATE {
             let d = car.derivative(&mech, &u, &road, moment);
             for i in 0..8 {
@@ -204,43 +306,94 @@ fn generator(
     for j in 0..WK_STATES {
         weighted[WK + j] += wk.c()[j];
     }
-    (f, heave, weighted, force)
+    (f, heave, weighted, check)
+}
+
+/// Longest gap between two checked points of a sub-interval, as a fraction of it: its start,
+/// the 5 Gauss nodes and its end (nodes 2–3 and 3–4 are 0.269 apart).
+const CHECK_GAP: f64 = 0.27;
+
+/// The bending bound of the switching functions s = S·z over a sub-interval: a function with
+/// the same sign and |s| > M at two checked points Δt apart cannot reach 0 between them if
+/// M ≥ max|s̈|·Δt²/8. s̈ = S·F²·e^{Fτ}·z0, so |s̈| ≤ Σ_j |(S·F²·e^{Fτ})_j|·|z0_j|; the row
+/// maxima are taken over the checked points and doubled for the stretches between them
+/// (the rows are sums of the car's modes and vary by far less than 2× over 0.27 ms).
+fn switching_margins(
+    f: &Transition,
+    check: &Checks,
+    phis: &[Transition],
+    gap: f64,
+) -> SMatrix<f64, 6, AUGMENTED> {
+    let rows = check.fixed_rows::<6>(2) * f * f;
+    let mut bend = SMatrix::<f64, 6, AUGMENTED>::zeros();
+    for phi in phis {
+        bend = bend.zip_map(&(rows * phi), |a, b| a.max(b.abs()));
+    }
+    bend * (2.0 * gap * gap / 8.0)
 }
 
 impl ExactStepper {
-    /// Forgets the cached discretisation (the car changed).
-    pub fn invalidate(&mut self) {
-        self.key = None;
+    /// Exact steps taken since the instance was created.
+    pub fn taken(&self) -> u64 {
+        self.taken
     }
 
-    /// Prepares the discretisation for a step of `h` s at `speed` m/s; cheap when cached.
-    fn prepare(&mut self, car: &HalfCar, wk: &WeightingFilter, law: LinearLaw, h: f64, speed: f64) {
-        let parts = super::solver::substeps(h, MAX_SUBINTERVAL);
-        let key = (h, speed, parts, matches!(law, LinearLaw::Feedback(_)));
-        if self.key == Some(key) {
-            return;
+    /// Forgets the cached discretisations (the car changed).
+    pub fn invalidate(&mut self) {
+        for d in &mut self.slots {
+            d.key = None;
         }
+    }
+
+    /// The slot holding the discretisation for a step of `h` s at `speed` m/s under `law`;
+    /// cheap when cached, else built in the oldest slot.
+    fn prepare(
+        &mut self,
+        car: &HalfCar,
+        wk: &WeightingFilter,
+        law: LinearLaw,
+        h: f64,
+        speed: f64,
+    ) -> usize {
+        let parts = super::solver::substeps(h, MAX_SUBINTERVAL);
+        let key = (h, speed, parts, law.tag());
+        if let Some(i) = self.slots.iter().position(|d| d.key == Some(key)) {
+            return i;
+        }
+        let slot = self.next;
+        self.next = (slot + 1) % SLOTS;
+        let d = &mut self.slots[slot];
         let sub = h / parts as f64;
-        let (f, heave, weighted, force) = generator(car, wk, law);
-        self.transition = (f * sub).exp().fixed_rows::<ROAD_HEIGHT>(0).into_owned();
-        self.sub = sub;
-        self.force = force;
+        let (f, heave, weighted, check) = generator(car, wk, law);
+        d.transition = (f * sub).exp().fixed_rows::<ROAD_HEIGHT>(0).into_owned();
+        d.sub = sub;
+        d.check = check;
+        let mut phis = [Transition::identity(); 7];
         for (i, &x) in GAUSS_NODES.iter().enumerate() {
             let tau = 0.5 * sub * (1.0 + x);
             let phi = (f * tau).exp();
-            self.heave_rows[i] = (heave.transpose() * phi).transpose();
-            self.weighted_rows[i] = (weighted.transpose() * phi).transpose();
-            self.force_rows[i] = force * phi;
-            self.weights[i] = 0.5 * sub * GAUSS_WEIGHTS[i];
+            d.heave_rows[i] = (heave.transpose() * phi).transpose();
+            d.weighted_rows[i] = (weighted.transpose() * phi).transpose();
+            d.check_rows[i] = check * phi;
+            d.weights[i] = 0.5 * sub * GAUSS_WEIGHTS[i];
+            phis[i + 1] = phi;
         }
-        self.key = Some(key);
+        phis[6] = (f * sub).exp();
+        d.bend = if matches!(law, LinearLaw::SemiActive(..)) {
+            switching_margins(&f, &check, &phis, CHECK_GAP * sub)
+        } else {
+            SMatrix::zeros()
+        };
+        d.key = Some(key);
+        slot
     }
 
     /// One exact step of `h` s at constant `speed` under `law` from mechanical state `mech`
     /// and Wk state `wk_state`, with road heights and rates `road` constant-rate over the whole
     /// step (no breakpoint crossed), the pitch moment `moment[0]` + `moment[1]`·t and a
-    /// constant feed-forward `feedforward` (N). None when the actuator force reaches
-    /// FORCE_MARGIN·`force_limit` at a checked point: the step is then not linear.
+    /// constant feed-forward `feedforward` (N). None when the step is not linear: the demand
+    /// reaches FORCE_MARGIN·`force_limit` at a checked point, or (semi-active) a corner's
+    /// region is not the same, with a margin, at every checked point.
     #[allow(clippy::too_many_arguments)]
     pub fn step(
         &mut self,
@@ -256,10 +409,6 @@ impl ExactStepper {
         feedforward: [f64; 2],
         force_limit: f64,
     ) -> Option<ExactStep> {
-        self.prepare(car, wk, law, h, speed);
-        let checked = matches!(law, LinearLaw::Feedback(_));
-        let bound = FORCE_MARGIN * force_limit;
-        let within = |u: SVector<f64, 2>| u[0].abs() <= bound && u[1].abs() <= bound;
         let mut z = Augmented::zeros();
         z.fixed_rows_mut::<8>(0).copy_from_slice(mech);
         z.fixed_rows_mut::<WK_STATES>(WK).copy_from_slice(wk_state);
@@ -274,6 +423,7 @@ impl ExactStepper {
         if z.iter().all(|&v| v == 0.0) {
             // A car at rest on a level road with no input stays there, exactly: after the
             // flush has zeroed the decayed states, a long flat stretch costs nothing.
+            self.taken += 1;
             return Some(ExactStep {
                 mech: [0.0; 8],
                 wk: [0.0; WK_STATES],
@@ -282,33 +432,83 @@ impl ExactStepper {
                 weighted_dose: 0.0,
             });
         }
-        if checked && !within(self.force * z) {
-            return None;
-        }
-        let (mut energy, mut weighted_energy, mut weighted_dose) = (0.0, 0.0, 0.0);
-        let parts = self.key.map_or(1, |k| k.2);
-        for _ in 0..parts {
-            for i in 0..5 {
-                if checked && !within(self.force_rows[i] * z) {
+        let law = match law {
+            LinearLaw::SemiActive(k, c, _) => {
+                // The region pair at the step start decides the law of the whole step.
+                if !(0.0 <= c[0] && c[0] < c[1]) {
                     return None;
                 }
-                let zdd = self.heave_rows[i].dot(&z);
-                let aw = self.weighted_rows[i].dot(&z);
-                let aw2 = aw * aw;
-                energy += self.weights[i] * zdd * zdd;
-                weighted_energy += self.weights[i] * aw2;
-                weighted_dose += self.weights[i] * aw2 * aw2;
+                let xr = car.relative_state(&MechState::from(*mech), road);
+                let demand = Forces::from(feedforward) - k * xr;
+                let v = relative_velocity(car, mech);
+                let regions = [0, 1].map(|i| region(demand[i], v[i], c[0], c[1]));
+                LinearLaw::SemiActive(k, c, regions)
             }
-            let moving = self.transition * z;
+            other => other,
+        };
+        let slot = self.prepare(car, wk, law, h, speed);
+        let d = &self.slots[slot];
+        let checked = !matches!(law, LinearLaw::Passive);
+        let switching = matches!(law, LinearLaw::SemiActive(..));
+        let bound = FORCE_MARGIN * force_limit;
+        let within = |u: SVector<f64, 2>| u[0].abs() <= bound && u[1].abs() <= bound;
+        // Signs the switching functions (v, d + c_min·v, d + c_max·v) keep over the step.
+        let signs = (d.check.fixed_rows::<6>(2) * z).map(f64::signum);
+        // Every switching function keeps its sign, clear of 0 by the bending margin (and
+        // |v| ≥ 1e-9 m/s, so the projection's rule for tiny v cannot apply at the points;
+        // between them a dip below 1e-9 m/s changes the force by under c_max·1e-9 N).
+        let clear = |s: SVector<f64, 8>, margin: &SVector<f64, 6>| {
+            within(s.fixed_rows::<2>(0).into_owned())
+                && (!switching
+                    || (0..6).all(|i| {
+                        let x = s[2 + i] * signs[i];
+                        x > margin[i] && (i >= 2 || x >= 1e-9)
+                    }))
+        };
+        // Self-tuning needs only the demand rows.
+        let passes = |rows: &Checks, z: &Augmented, margin: &SVector<f64, 6>| {
+            if switching {
+                clear(rows * z, margin)
+            } else {
+                !checked || within(rows.fixed_rows::<2>(0) * z)
+            }
+        };
+        let check_start = |z: &Augmented| -> Option<SVector<f64, 6>> {
+            let margin = if switching {
+                d.bend * z.abs()
+            } else {
+                SVector::zeros()
+            };
+            passes(&d.check, z, &margin).then_some(margin)
+        };
+        let mut margin = check_start(&z)?;
+        let (mut energy, mut weighted_energy, mut weighted_dose) = (0.0, 0.0, 0.0);
+        let parts = d.key.map_or(1, |k| k.2);
+        for _ in 0..parts {
+            for i in 0..5 {
+                if !passes(&d.check_rows[i], &z, &margin) {
+                    return None;
+                }
+                let zdd = d.heave_rows[i].dot(&z);
+                let aw = d.weighted_rows[i].dot(&z);
+                let aw2 = aw * aw;
+                energy += d.weights[i] * zdd * zdd;
+                weighted_energy += d.weights[i] * aw2;
+                weighted_dose += d.weights[i] * aw2 * aw2;
+            }
+            let moving = d.transition * z;
             z.fixed_rows_mut::<ROAD_HEIGHT>(0).copy_from(&moving);
             // Affine road heights and pitch moment, constant rates and feed-forward.
-            z[ROAD_HEIGHT] += z[ROAD_RATE] * self.sub;
-            z[ROAD_HEIGHT + 1] += z[ROAD_RATE + 1] * self.sub;
-            z[MOMENT] += z[MOMENT_RATE] * self.sub;
-            if checked && !within(self.force * z) {
+            z[ROAD_HEIGHT] += z[ROAD_RATE] * d.sub;
+            z[ROAD_HEIGHT + 1] += z[ROAD_RATE + 1] * d.sub;
+            z[MOMENT] += z[MOMENT_RATE] * d.sub;
+            // The end is checked against this sub-interval's margin and gives the next one's.
+            if !passes(&d.check, &z, &margin) {
                 return None;
             }
+            margin = check_start(&z)?;
         }
+        self.taken += 1;
         let mut out = ExactStep {
             mech: [0.0; 8],
             wk: [0.0; WK_STATES],

@@ -26,12 +26,8 @@ fn states(m: &HalfCarModel) -> [f64; N_STATES] {
 /// A car released from a displaced, moving state on a flat road under a pitch moment that
 /// ramps through its input derivative: no breakpoint, every step exact. Returns the final
 /// state and each state's peak magnitude along the run.
-fn released(h: f64, t_end: f64) -> ([f64; N_STATES], [f64; N_STATES]) {
-    let mut m = model(
-        DamperMode::Passive,
-        Road::flat(),
-        &[(slot::PITCH_MOMENT, 200.0)],
-    );
+fn released(mode: DamperMode, h: f64, t_end: f64) -> ([f64; N_STATES], [f64; N_STATES], u64) {
+    let mut m = model(mode, Road::flat(), &[(slot::PITCH_MOMENT, 200.0)]);
     let mut x = states(&m);
     x[..8].copy_from_slice(&[0.05, -0.01, 0.02, -0.01, 0.3, 0.1, -0.5, 0.4]);
     m.set_states(&x);
@@ -47,13 +43,13 @@ fn released(h: f64, t_end: f64) -> ([f64; N_STATES], [f64; N_STATES]) {
             *p = p.max(v.abs());
         }
     }
-    (states(&m), peak)
+    (states(&m), peak, m.exact_steps())
 }
 
 #[test]
 fn exact_steps_do_not_depend_on_the_communication_step() {
-    let (fine, peak) = released(1e-4, 2.0);
-    let (reference, _) = released(1e-3, 2.0);
+    let (fine, peak, _) = released(DamperMode::Passive, 1e-4, 2.0);
+    let (reference, _, _) = released(DamperMode::Passive, 1e-3, 2.0);
     for (h, against, tolerance) in [
         // 20,000 products of e^{F·0.1ms}, each exact to rounding (≈1e-16), against 2,000:
         // the rounding of the matrix exponential adds up to ≈2e-12 (measured 1.6e-12).
@@ -65,7 +61,7 @@ fn exact_steps_do_not_depend_on_the_communication_step() {
         let x = if h == 1e-4 {
             reference
         } else {
-            released(h, 2.0).0
+            released(DamperMode::Passive, h, 2.0).0
         };
         for i in 0..N_STATES {
             let d = (x[i] - against[i]).abs();
@@ -84,12 +80,8 @@ fn exact_steps_do_not_depend_on_the_communication_step() {
 /// The model's own right-hand side (Model Exchange) integrated by RK4 at `dt`, with the pitch
 /// moment ramp of [`released`] passed as a time-dependent input: an integrator independent of
 /// the exact stepper.
-fn rk4_reference(dt: f64, t_end: f64) -> [f64; N_STATES] {
-    let mut me = model(
-        DamperMode::Passive,
-        Road::flat(),
-        &[(slot::PITCH_MOMENT, 200.0)],
-    );
+fn rk4_reference(mode: DamperMode, dt: f64, t_end: f64) -> [f64; N_STATES] {
+    let mut me = model(mode, Road::flat(), &[(slot::PITCH_MOMENT, 200.0)]);
     let mut x = states(&me);
     x[..8].copy_from_slice(&[0.05, -0.01, 0.02, -0.01, 0.3, 0.1, -0.5, 0.4]);
     let mut f = |t: f64, x: &[f64; N_STATES]| {
@@ -106,8 +98,8 @@ fn rk4_reference(dt: f64, t_end: f64) -> [f64; N_STATES] {
 #[test]
 fn exact_steps_match_fine_rk4_on_every_state_and_comfort_integral() {
     let t_end = 0.5;
-    let (exact, _) = released(1e-3, t_end);
-    let fine = rk4_reference(1e-5, t_end);
+    let (exact, _, _) = released(DamperMode::Passive, 1e-3, t_end);
+    let fine = rk4_reference(DamperMode::Passive, 1e-5, t_end);
     for i in 0..N_STATES {
         let d = (exact[i] - fine[i]).abs();
         // RK4's global error at 1e-5 s on modes up to |λ| ≈ 900 1/s (Wk's 100 Hz low-pass) is
@@ -120,6 +112,81 @@ fn exact_steps_match_fine_rk4_on_every_state_and_comfort_integral() {
             fine[i]
         );
     }
+}
+
+#[test]
+fn semi_active_exact_steps_match_fine_rk4_across_damper_switches() {
+    let t_end = 0.5;
+    let (exact, peak, taken) = released(DamperMode::SemiActive, 1e-3, t_end);
+    let fine = rk4_reference(DamperMode::SemiActive, 1e-5, t_end);
+    eprintln!("exact steps: {taken} of 500");
+    // The stretch must hold both exact steps and switches (steps that fell back to RK4).
+    assert!((100..500).contains(&taken), "{taken} exact steps of 500");
+    for i in 0..N_STATES {
+        let d = (exact[i] - fine[i]).abs();
+        // As for the passive car, RK4 at 1e-5 s is good to ≈2e-8 of the state on smooth
+        // stretches; the projection is continuous with kinks at the switches, where a RK4
+        // stage straddling a kink errs by O(jump in ∂u/∂x·dt²) per step, ≈1e-9 of the state
+        // for the 1e-4 s substeps of the fallback steps and the 1e-5 s reference.
+        assert!(
+            d <= 1e-6 * peak[i].max(1e-3),
+            "state {i}: exact {} vs RK4 {}",
+            exact[i],
+            fine[i]
+        );
+    }
+}
+
+#[test]
+fn semi_active_exact_steps_without_a_switch_do_not_depend_on_the_step() {
+    // From the release of `released`, the first 10 ms stay in one region pair (both
+    // corners' relative velocities are large, the demand well inside its region).
+    let run = |h: f64, n: usize| {
+        let mut m = model(
+            DamperMode::SemiActive,
+            Road::flat(),
+            &[(slot::PITCH_MOMENT, 200.0)],
+        );
+        let mut x = states(&m);
+        x[..8].copy_from_slice(&[0.05, -0.01, 0.02, -0.01, 0.3, 0.1, -0.5, 0.4]);
+        m.set_states(&x);
+        for _ in 0..n {
+            m.do_step(h).unwrap();
+        }
+        assert_eq!(
+            m.exact_steps(),
+            n as u64,
+            "h = {h}: not every step was exact"
+        );
+        states(&m)
+    };
+    let (one, ten) = (run(1e-2, 1), run(1e-3, 10));
+    for i in 0..N_STATES {
+        // Ten products of e^{F·1ms} against one e^{F·10ms} split into the same ten
+        // sub-intervals: equal up to the rounding of the exponentials (≈1e-15 each).
+        let scale = one[i].abs().max(ten[i].abs());
+        assert!(
+            (one[i] - ten[i]).abs() <= 1e-12 * scale,
+            "state {i}: {} vs {}",
+            one[i],
+            ten[i]
+        );
+    }
+}
+
+#[test]
+fn most_semi_active_steps_on_the_paper_bump_are_exact() {
+    let mut m = model(DamperMode::SemiActive, Road::paper_bump(), &[]);
+    let steps = 5000;
+    for _ in 0..steps {
+        m.do_step(1e-3).unwrap();
+    }
+    let share = 1.0 - m.exact_steps() as f64 / steps as f64;
+    eprintln!(
+        "semi_active steps on RK4 over 5 s at 1 ms: {:.1} %",
+        100.0 * share
+    );
+    assert!(share < 0.5, "{:.1} % of steps on RK4", 100.0 * share);
 }
 
 /// Asserts that no state, derivative or Real variable (inputs, parameters and the cached
