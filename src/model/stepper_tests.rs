@@ -24,10 +24,16 @@ fn states(m: &HalfCarModel) -> [f64; N_STATES] {
 }
 
 /// A car released from a displaced, moving state on a flat road under a pitch moment that
-/// ramps through its input derivative: no breakpoint, every step exact. Returns the final
-/// state and each state's peak magnitude along the run.
+/// ramps through its input derivative: no breakpoint, every step exact but for semi-active
+/// switches, which take RK4 substeps of 1e-5 s (the reference's own step, so that a
+/// comparison measures the exact steps). Returns the final state, each state's peak
+/// magnitude along the run, and the number of exact steps.
 fn released(mode: DamperMode, h: f64, t_end: f64) -> ([f64; N_STATES], [f64; N_STATES], u64) {
-    let mut m = model(mode, Road::flat(), &[(slot::PITCH_MOMENT, 200.0)]);
+    let mut m = model(
+        mode,
+        Road::flat(),
+        &[(slot::PITCH_MOMENT, 200.0), (slot::INTERNAL_STEP, 1e-5)],
+    );
     let mut x = states(&m);
     x[..8].copy_from_slice(&[0.05, -0.01, 0.02, -0.01, 0.3, 0.1, -0.5, 0.4]);
     m.set_states(&x);
@@ -122,14 +128,18 @@ fn semi_active_exact_steps_match_fine_rk4_across_damper_switches() {
     eprintln!("exact steps: {taken} of 500");
     // The stretch must hold both exact steps and switches (steps that fell back to RK4).
     assert!((100..500).contains(&taken), "{taken} exact steps of 500");
+    let worst = (0..N_STATES)
+        .map(|i| (exact[i] - fine[i]).abs() / peak[i].max(1e-3))
+        .fold(0.0, f64::max);
+    eprintln!("largest deviation from RK4 at 1e-5 s: {worst:e} of the state's peak");
     for i in 0..N_STATES {
         let d = (exact[i] - fine[i]).abs();
-        // As for the passive car, RK4 at 1e-5 s is good to ≈2e-8 of the state on smooth
-        // stretches; the projection is continuous with kinks at the switches, where a RK4
-        // stage straddling a kink errs by O(jump in ∂u/∂x·dt²) per step, ≈1e-9 of the state
-        // for the 1e-4 s substeps of the fallback steps and the 1e-5 s reference.
+        // The steps with a switch are RK4 at 1e-5 s on both sides, on the same grid. The
+        // reference's own error elsewhere is ≤ 1/15 of its difference to RK4 at 2e-5 s,
+        // measured ≤ 1.6e-8 of the peak: ≈1e-9. Measured here: 1.4e-13. (With the default
+        // 1e-4 s fallback substeps the difference is 6.5e-7, RK4's error at the kinks.)
         assert!(
-            d <= 1e-6 * peak[i].max(1e-3),
+            d <= 1e-8 * peak[i].max(1e-3),
             "state {i}: exact {} vs RK4 {}",
             exact[i],
             fine[i]

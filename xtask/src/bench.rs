@@ -19,7 +19,8 @@ const CASES: [&str; 6] = [
 /// DoSteps per callgrind run (5 s at 1 ms).
 const STEPS: usize = 5000;
 
-/// Runs the benchmark; `args` may hold `--callgrind`.
+/// Runs the benchmark; `args` may hold `--callgrind` and `--case A,B` (only those cases,
+/// with the floor and passive that the ratios need).
 pub fn run(root: &Path, args: &[String]) -> Result<()> {
     if !args.iter().any(|a| a == "--callgrind") {
         return run_in(
@@ -50,8 +51,19 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
             .and_then(|n| n.trim().parse::<f64>().ok())
             .ok_or_else(|| format!("`{}`: no instruction count in\n{text}", display(&cmd)).into())
     };
+    let only: Option<Vec<&str>> = args
+        .iter()
+        .position(|a| a == "--case")
+        .and_then(|i| args.get(i + 1))
+        .map(|list| list.split(',').collect());
     let mut per_step = Vec::new();
     for case in CASES {
+        if only
+            .as_ref()
+            .is_some_and(|o| !o.contains(&case) && case != "floor" && case != "passive")
+        {
+            continue;
+        }
         // The difference of two runs removes set-up (synthesis, tables) from the figure.
         let base = count(case, 1)?;
         let full = count(case, STEPS + 1)?;
