@@ -100,9 +100,10 @@ pub fn flush_negligible<const N: usize>(x: &mut [f64; N], nominal: &[f64; N]) {
 /// and the law ([`LinearLaw::tag`]).
 type Key = (f64, f64, usize, u8);
 
-/// Discretisations kept at once: the passive or self-tuning one, or the last few region
-/// pairs of the semi-active damper (a car on a rough stretch moves between 2–3 of them).
-const SLOTS: usize = 4;
+/// Discretisations kept at once: the passive or self-tuning one and all 9 region pairs of the
+/// semi-active damper, so that a car switching between regions rebuilds none of them (each
+/// build is 7 matrix exponentials of 24×24, ≈ 600 exact steps' worth of work).
+const SLOTS: usize = 10;
 
 /// Which piece of the semi-active projection a corner is on (see [`super::damper::semi_active`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -199,12 +200,13 @@ impl Default for Discretisation {
     }
 }
 
-/// The cached exact discretisations of the car under its linear laws, one per key in a few
-/// fixed slots (no allocation in a step); rebuilt whenever the parameters change (never
-/// serialised).
-#[derive(Debug, Clone, Default)]
+/// The cached exact discretisations of the car under its linear laws, one per key in
+/// [`SLOTS`] slots allocated with the instance (none in a step); rebuilt whenever the
+/// parameters change (never serialised).
+#[derive(Debug, Clone)]
 pub struct ExactStepper {
-    slots: [Discretisation; SLOTS],
+    /// 150 kB in all: on the heap, off the stack of whoever builds the model.
+    slots: Box<[Discretisation]>,
     /// The slot the next new key replaces (oldest first).
     next: usize,
     /// Exact steps taken so far (a statistic for tests and tools).
@@ -330,6 +332,16 @@ fn switching_margins(
         bend = bend.zip_map(&(rows * phi), |a, b| a.max(b.abs()));
     }
     bend * (2.0 * gap * gap / 8.0)
+}
+
+impl Default for ExactStepper {
+    fn default() -> Self {
+        Self {
+            slots: (0..SLOTS).map(|_| Discretisation::default()).collect(),
+            next: 0,
+            taken: 0,
+        }
+    }
 }
 
 impl ExactStepper {
