@@ -173,6 +173,9 @@ struct Discretisation {
     /// sub-interval's start.
     check_rows: [Checks; 5],
     check: Checks,
+    /// Their first two rows (the demands) apart, contiguous for the self-tuning check.
+    demand_rows: [Demands; 5],
+    demand: Demands,
     /// Bound on the bending of each switching function between two checked points, per unit
     /// of |z_j| at the sub-interval's start (see [`switching_margins`]).
     bend: SMatrix<f64, 6, AUGMENTED>,
@@ -183,6 +186,8 @@ struct Discretisation {
 /// the relative velocities v1, v2 (m/s), and the semi-active switching functions
 /// d_i + c_min·v_i and d_i + c_max·v_i (N).
 type Checks = SMatrix<f64, 8, AUGMENTED>;
+/// The demand rows d1, d2 (N) of [`Checks`].
+type Demands = SMatrix<f64, 2, AUGMENTED>;
 
 impl Default for Discretisation {
     fn default() -> Self {
@@ -194,6 +199,8 @@ impl Default for Discretisation {
             weighted_rows: [Augmented::zeros(); 5],
             check_rows: [Checks::zeros(); 5],
             check: Checks::zeros(),
+            demand_rows: [Demands::zeros(); 5],
+            demand: Demands::zeros(),
             bend: SMatrix::zeros(),
             weights: [0.0; 5],
         }
@@ -377,9 +384,11 @@ impl ExactStepper {
         let d = &mut self.slots[slot];
         let sub = h / parts as f64;
         let (f, heave, weighted, check) = generator(car, wk, law);
-        d.transition = (f * sub).exp().fixed_rows::<ROAD_HEIGHT>(0).into_owned();
+        let full = (f * sub).exp();
+        d.transition = full.fixed_rows::<ROAD_HEIGHT>(0).into_owned();
         d.sub = sub;
         d.check = check;
+        d.demand = check.fixed_rows::<2>(0).into_owned();
         let mut phis = [Transition::identity(); 7];
         for (i, &x) in GAUSS_NODES.iter().enumerate() {
             let tau = 0.5 * sub * (1.0 + x);
@@ -387,10 +396,11 @@ impl ExactStepper {
             d.heave_rows[i] = (heave.transpose() * phi).transpose();
             d.weighted_rows[i] = (weighted.transpose() * phi).transpose();
             d.check_rows[i] = check * phi;
+            d.demand_rows[i] = d.check_rows[i].fixed_rows::<2>(0).into_owned();
             d.weights[i] = 0.5 * sub * GAUSS_WEIGHTS[i];
             phis[i + 1] = phi;
         }
-        phis[6] = (f * sub).exp();
+        phis[6] = full;
         d.bend = if matches!(law, LinearLaw::SemiActive(..)) {
             switching_margins(&f, &check, &phis, CHECK_GAP * sub)
         } else {
@@ -478,11 +488,11 @@ impl ExactStepper {
                     }))
         };
         // Self-tuning needs only the demand rows.
-        let passes = |rows: &Checks, z: &Augmented, margin: &SVector<f64, 6>| {
+        let passes = |rows: &Checks, demand: &Demands, z: &Augmented, margin: &SVector<f64, 6>| {
             if switching {
                 clear(rows * z, margin)
             } else {
-                !checked || within(rows.fixed_rows::<2>(0) * z)
+                !checked || within(demand * z)
             }
         };
         let check_start = |z: &Augmented| -> Option<SVector<f64, 6>> {
@@ -491,14 +501,14 @@ impl ExactStepper {
             } else {
                 SVector::zeros()
             };
-            passes(&d.check, z, &margin).then_some(margin)
+            passes(&d.check, &d.demand, z, &margin).then_some(margin)
         };
         let mut margin = check_start(&z)?;
         let (mut energy, mut weighted_energy, mut weighted_dose) = (0.0, 0.0, 0.0);
         let parts = d.key.map_or(1, |k| k.2);
         for _ in 0..parts {
             for i in 0..5 {
-                if !passes(&d.check_rows[i], &z, &margin) {
+                if !passes(&d.check_rows[i], &d.demand_rows[i], &z, &margin) {
                     return None;
                 }
                 let zdd = d.heave_rows[i].dot(&z);
@@ -515,7 +525,7 @@ impl ExactStepper {
             z[ROAD_HEIGHT + 1] += z[ROAD_RATE + 1] * d.sub;
             z[MOMENT] += z[MOMENT_RATE] * d.sub;
             // The end is checked against this sub-interval's margin and gives the next one's.
-            if !passes(&d.check, &z, &margin) {
+            if !passes(&d.check, &d.demand, &z, &margin) {
                 return None;
             }
             margin = check_start(&z)?;
