@@ -475,7 +475,11 @@ impl ExactStepper {
         let bound = FORCE_MARGIN * force_limit;
         let within = |u: SVector<f64, 2>| u[0].abs() <= bound && u[1].abs() <= bound;
         // Signs the switching functions (v, d + c_min·v, d + c_max·v) keep over the step.
-        let signs = (d.check.fixed_rows::<6>(2) * z).map(f64::signum);
+        let signs = if switching {
+            (d.check.fixed_rows::<6>(2) * z).map(f64::signum)
+        } else {
+            SVector::zeros()
+        };
         // Every switching function keeps its sign, clear of 0 by the bending margin (and
         // |v| ≥ 1e-9 m/s, so the projection's rule for tiny v cannot apply at the points;
         // between them a dip below 1e-9 m/s changes the force by under c_max·1e-9 N).
