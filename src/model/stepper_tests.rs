@@ -24,13 +24,15 @@ fn states(m: &HalfCarModel) -> [f64; N_STATES] {
 }
 
 /// A car released from a displaced, moving state on a flat road under a pitch moment that
-/// ramps through its input derivative: no breakpoint, every step exact. Returns the final
-/// state and each state's peak magnitude along the run.
-fn released(h: f64, t_end: f64) -> ([f64; N_STATES], [f64; N_STATES]) {
+/// ramps through its input derivative: no breakpoint, every step exact but for semi-active
+/// switches, which take RK4 substeps of 1e-5 s (the reference's own step, so that a
+/// comparison measures the exact steps). Returns the final state, each state's peak
+/// magnitude along the run, and the number of exact steps.
+fn released(mode: DamperMode, h: f64, t_end: f64) -> ([f64; N_STATES], [f64; N_STATES], u64) {
     let mut m = model(
-        DamperMode::Passive,
+        mode,
         Road::flat(),
-        &[(slot::PITCH_MOMENT, 200.0)],
+        &[(slot::PITCH_MOMENT, 200.0), (slot::INTERNAL_STEP, 1e-5)],
     );
     let mut x = states(&m);
     x[..8].copy_from_slice(&[0.05, -0.01, 0.02, -0.01, 0.3, 0.1, -0.5, 0.4]);
@@ -47,13 +49,13 @@ fn released(h: f64, t_end: f64) -> ([f64; N_STATES], [f64; N_STATES]) {
             *p = p.max(v.abs());
         }
     }
-    (states(&m), peak)
+    (states(&m), peak, m.exact_steps())
 }
 
 #[test]
 fn exact_steps_do_not_depend_on_the_communication_step() {
-    let (fine, peak) = released(1e-4, 2.0);
-    let (reference, _) = released(1e-3, 2.0);
+    let (fine, peak, _) = released(DamperMode::Passive, 1e-4, 2.0);
+    let (reference, _, _) = released(DamperMode::Passive, 1e-3, 2.0);
     for (h, against, tolerance) in [
         // 20,000 products of e^{F·0.1ms}, each exact to rounding (≈1e-16), against 2,000:
         // the rounding of the matrix exponential adds up to ≈2e-12 (measured 1.6e-12).
@@ -65,7 +67,7 @@ fn exact_steps_do_not_depend_on_the_communication_step() {
         let x = if h == 1e-4 {
             reference
         } else {
-            released(h, 2.0).0
+            released(DamperMode::Passive, h, 2.0).0
         };
         for i in 0..N_STATES {
             let d = (x[i] - against[i]).abs();
@@ -84,12 +86,8 @@ fn exact_steps_do_not_depend_on_the_communication_step() {
 /// The model's own right-hand side (Model Exchange) integrated by RK4 at `dt`, with the pitch
 /// moment ramp of [`released`] passed as a time-dependent input: an integrator independent of
 /// the exact stepper.
-fn rk4_reference(dt: f64, t_end: f64) -> [f64; N_STATES] {
-    let mut me = model(
-        DamperMode::Passive,
-        Road::flat(),
-        &[(slot::PITCH_MOMENT, 200.0)],
-    );
+fn rk4_reference(mode: DamperMode, dt: f64, t_end: f64) -> [f64; N_STATES] {
+    let mut me = model(mode, Road::flat(), &[(slot::PITCH_MOMENT, 200.0)]);
     let mut x = states(&me);
     x[..8].copy_from_slice(&[0.05, -0.01, 0.02, -0.01, 0.3, 0.1, -0.5, 0.4]);
     let mut f = |t: f64, x: &[f64; N_STATES]| {
@@ -106,8 +104,8 @@ fn rk4_reference(dt: f64, t_end: f64) -> [f64; N_STATES] {
 #[test]
 fn exact_steps_match_fine_rk4_on_every_state_and_comfort_integral() {
     let t_end = 0.5;
-    let (exact, _) = released(1e-3, t_end);
-    let fine = rk4_reference(1e-5, t_end);
+    let (exact, _, _) = released(DamperMode::Passive, 1e-3, t_end);
+    let fine = rk4_reference(DamperMode::Passive, 1e-5, t_end);
     for i in 0..N_STATES {
         let d = (exact[i] - fine[i]).abs();
         // RK4's global error at 1e-5 s on modes up to |λ| ≈ 900 1/s (Wk's 100 Hz low-pass) is
@@ -123,11 +121,110 @@ fn exact_steps_match_fine_rk4_on_every_state_and_comfort_integral() {
 }
 
 #[test]
+fn semi_active_exact_steps_match_fine_rk4_across_damper_switches() {
+    let t_end = 0.5;
+    let (exact, peak, taken) = released(DamperMode::SemiActive, 1e-3, t_end);
+    let fine = rk4_reference(DamperMode::SemiActive, 1e-5, t_end);
+    eprintln!("exact steps: {taken} of 500");
+    // The stretch must hold both exact steps and switches (steps that fell back to RK4).
+    assert!((100..500).contains(&taken), "{taken} exact steps of 500");
+    let worst = (0..N_STATES)
+        .map(|i| (exact[i] - fine[i]).abs() / peak[i].max(1e-3))
+        .fold(0.0, f64::max);
+    eprintln!("largest deviation from RK4 at 1e-5 s: {worst:e} of the state's peak");
+    for i in 0..N_STATES {
+        let d = (exact[i] - fine[i]).abs();
+        // The steps with a switch are RK4 at 1e-5 s on both sides, on the same grid. The
+        // reference's own error elsewhere is ≤ 1/15 of its difference to RK4 at 2e-5 s,
+        // measured ≤ 1.6e-8 of the peak: ≈1e-9. Measured here: 1.4e-13. (With the default
+        // 1e-4 s fallback substeps the difference is 6.5e-7, RK4's error at the kinks.)
+        assert!(
+            d <= 1e-8 * peak[i].max(1e-3),
+            "state {i}: exact {} vs RK4 {}",
+            exact[i],
+            fine[i]
+        );
+    }
+}
+
+#[test]
+fn semi_active_exact_steps_without_a_switch_do_not_depend_on_the_step() {
+    // From the release of `released`, the first 10 ms stay in one region pair (both
+    // corners' relative velocities are large, the demand well inside its region).
+    let run = |h: f64, n: usize| {
+        let mut m = model(
+            DamperMode::SemiActive,
+            Road::flat(),
+            &[(slot::PITCH_MOMENT, 200.0)],
+        );
+        let mut x = states(&m);
+        x[..8].copy_from_slice(&[0.05, -0.01, 0.02, -0.01, 0.3, 0.1, -0.5, 0.4]);
+        m.set_states(&x);
+        for _ in 0..n {
+            m.do_step(h).unwrap();
+        }
+        assert_eq!(
+            m.exact_steps(),
+            n as u64,
+            "h = {h}: not every step was exact"
+        );
+        states(&m)
+    };
+    let (one, ten) = (run(1e-2, 1), run(1e-3, 10));
+    for i in 0..N_STATES {
+        // Ten products of e^{F·1ms} against one e^{F·10ms} split into the same ten
+        // sub-intervals: equal up to the rounding of the exponentials (≈1e-15 each).
+        let scale = one[i].abs().max(ten[i].abs());
+        assert!(
+            (one[i] - ten[i]).abs() <= 1e-12 * scale,
+            "state {i}: {} vs {}",
+            one[i],
+            ten[i]
+        );
+    }
+}
+
+#[test]
+fn most_semi_active_steps_on_the_paper_bump_are_exact() {
+    let mut m = model(DamperMode::SemiActive, Road::paper_bump(), &[]);
+    let steps = 5000;
+    for _ in 0..steps {
+        m.do_step(1e-3).unwrap();
+    }
+    let share = 1.0 - m.exact_steps() as f64 / steps as f64;
+    eprintln!(
+        "semi_active steps on RK4 over 5 s at 1 ms: {:.1} %",
+        100.0 * share
+    );
+    assert!(share < 0.5, "{:.1} % of steps on RK4", 100.0 * share);
+}
+
+/// Asserts that no state, derivative or Real variable (inputs, parameters and the cached
+/// outputs) of `m` is subnormal at time `t` (s).
+fn assert_no_subnormal(m: &mut HalfCarModel, reals: &[usize], t: f64) {
+    let x = states(m);
+    for (i, v) in x.iter().enumerate() {
+        assert!(!v.is_subnormal(), "state {i} = {v:e} at {t} s");
+    }
+    let mut dx = [0.0; N_STATES];
+    m.derivatives(&mut dx);
+    for (i, v) in dx.iter().enumerate() {
+        assert!(!v.is_subnormal(), "derivative {i} = {v:e} at {t} s");
+    }
+    for &s in reals {
+        let v = m.get_real(s);
+        assert!(!v.is_subnormal(), "Real slot {s} = {v:e} at {t} s");
+    }
+}
+
+#[test]
 fn a_long_self_tuning_run_never_computes_on_subnormals() {
-    // 600 s at 40 km/h: the bump, then flat road, where every state decays towards 0 (body
-    // heave reached 1e-321 m after 300 s before the flush). Substeps of 1 ms (the longest
-    // internal_step allowed, inside RK4's stability limit for this car) keep the run short in
-    // a debug build; the decay rates are the car's, not the integrator's.
+    // 600 s at 40 km/h: the bump (1–1.6 m, both wheels past it before 1 s), then flat road,
+    // where every state decays towards 0 (body heave reached 1e-321 m after 300 s before the
+    // flush). The bump is stepped at 1 ms (RK4 substeps of 1 ms, inside RK4's stability limit
+    // for this car), the flat road by exact steps of 50 ms: the decay rates are the car's,
+    // not the integrator's, so the long steps reach the same subnormal range, and every
+    // communication point is checked.
     let mut m = model(
         DamperMode::SelfTuning,
         Road::paper_bump(),
@@ -139,30 +236,33 @@ fn a_long_self_tuning_run_never_computes_on_subnormals() {
         .map(|v| v.slot)
         .collect();
     let mut smallest = f64::INFINITY;
-    for second in 1..=600 {
-        for _ in 0..10 {
-            m.do_step(0.1).unwrap();
-        }
-        let x = states(&m);
-        for (i, v) in x.iter().enumerate() {
-            assert!(!v.is_subnormal(), "state {i} = {v:e} at {second} s");
-            if *v != 0.0 {
+    let mut track = |m: &mut HalfCarModel, t: f64| {
+        assert_no_subnormal(m, &reals, t);
+        for v in states(m) {
+            if v != 0.0 {
                 smallest = smallest.min(v.abs());
             }
         }
-        let mut dx = [0.0; N_STATES];
-        m.derivatives(&mut dx);
-        for (i, v) in dx.iter().enumerate() {
-            assert!(!v.is_subnormal(), "derivative {i} = {v:e} at {second} s");
-        }
-        for &s in &reals {
-            let v = m.get_real(s);
-            assert!(!v.is_subnormal(), "Real slot {s} = {v:e} at {second} s");
-        }
+    };
+    let bump_steps = 2000;
+    for k in 1..=bump_steps {
+        m.do_step(1e-3).unwrap();
+        track(&mut m, k as f64 * 1e-3);
     }
+    let long_steps = 11_960;
+    for k in 1..=long_steps {
+        m.do_step(0.05).unwrap();
+        track(&mut m, 2.0 + k as f64 * 0.05);
+    }
+    assert!((m.time() - 600.0).abs() < 1e-9, "ended at {} s", m.time());
     // The flush must have had something to do: the car is back at rest to the last bit.
     let x = states(&m);
     assert_eq!(&x[..8], &[0.0; 8], "mechanical states at 600 s: {x:?}");
+    // And the decay did pass through the range where subnormals would have appeared.
+    assert!(
+        smallest < 1e-25,
+        "smallest non-zero state magnitude: {smallest:e}"
+    );
     eprintln!("smallest non-zero state magnitude seen: {smallest:e}");
 }
 
