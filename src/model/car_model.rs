@@ -685,6 +685,11 @@ impl HalfCarModel {
         self.plant.exact.taken()
     }
 
+    /// Exact discretisations built so far (a statistic for tests and tools).
+    pub fn discretisations_built(&self) -> u64 {
+        self.plant.exact.built()
+    }
+
     /// The current state-feedback gain K, once initialised.
     pub fn controller_gain(&self) -> Option<SMatrix<f64, 2, 8>> {
         self.plant.controller.as_ref().map(|c| *c.gain())

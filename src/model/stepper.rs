@@ -100,6 +100,24 @@ pub fn flush_negligible<const N: usize>(x: &mut [f64; N], nominal: &[f64; N]) {
 /// and the law ([`LinearLaw::tag`]).
 type Key = (f64, f64, usize, u8);
 
+/// Relative difference of step lengths below which a cached discretisation is reused.
+///
+/// Hosts step by `t_{k+1} − t_k` of communication points computed as `k·h`, so one nominal
+/// step arrives with different last bits each time (1e-12 of 1 ms at t = 5 s, 1e-10 at 600 s,
+/// 5e-10 at an hour): exact equality would rebuild the matrix exponentials on nearly every
+/// step (measured: 95 µs per step instead of 1–3 µs in a sweep). Reusing the cached length
+/// moves one step's end by at most 1e-9 of the step, an error far below the model's 1e-4.
+const SAME_STEP: f64 = 1e-9;
+
+/// Whether a cached key serves a step: same law, speed and sub-interval count, and a step
+/// length within [`SAME_STEP`] of the cached one.
+fn same_key(cached: Key, wanted: Key) -> bool {
+    cached.1 == wanted.1
+        && cached.2 == wanted.2
+        && cached.3 == wanted.3
+        && (cached.0 - wanted.0).abs() <= SAME_STEP * cached.0
+}
+
 /// Discretisations kept at once: the passive or self-tuning one and all 9 region pairs of the
 /// semi-active damper, so that a car switching between regions rebuilds none of them (each
 /// build is 7 matrix exponentials of 24×24, ≈ 600 exact steps' worth of work).
@@ -218,6 +236,8 @@ pub struct ExactStepper {
     next: usize,
     /// Exact steps taken so far (a statistic for tests and tools).
     taken: u64,
+    /// Discretisations built so far (each costs several matrix exponentials).
+    built: u64,
 }
 
 /// The end of one exact step: the mechanical and Wk states and the three comfort increments.
@@ -347,6 +367,7 @@ impl Default for ExactStepper {
             slots: (0..SLOTS).map(|_| Discretisation::default()).collect(),
             next: 0,
             taken: 0,
+            built: 0,
         }
     }
 }
@@ -355,6 +376,11 @@ impl ExactStepper {
     /// Exact steps taken since the instance was created.
     pub fn taken(&self) -> u64 {
         self.taken
+    }
+
+    /// Discretisations built since the instance was created.
+    pub fn built(&self) -> u64 {
+        self.built
     }
 
     /// Forgets the cached discretisations (the car changed).
@@ -376,11 +402,16 @@ impl ExactStepper {
     ) -> usize {
         let parts = super::solver::substeps(h, MAX_SUBINTERVAL);
         let key = (h, speed, parts, law.tag());
-        if let Some(i) = self.slots.iter().position(|d| d.key == Some(key)) {
+        if let Some(i) = self
+            .slots
+            .iter()
+            .position(|d| d.key.is_some_and(|k| same_key(k, key)))
+        {
             return i;
         }
         let slot = self.next;
         self.next = (slot + 1) % SLOTS;
+        self.built += 1;
         let d = &mut self.slots[slot];
         let sub = h / parts as f64;
         let (f, heave, weighted, check) = generator(car, wk, law);

@@ -277,3 +277,53 @@ fn negligible_states_are_flushed_and_others_kept() {
     let kept = NEGLIGIBLE * 0.05;
     assert!((kept * kept * kept * kept).is_normal());
 }
+
+/// What a host does: communication points k·h, steps t_{k+1} − t_k that differ from h and from
+/// each other in their last bits. One discretisation must serve them all (else every step
+/// builds matrix exponentials), and the run must agree with steps of exactly h.
+#[test]
+fn steps_that_differ_in_their_last_bits_share_one_discretisation() {
+    let setup = [(slot::PITCH_MOMENT, 200.0)];
+    let start = [0.05, -0.01, 0.02, -0.01, 0.3, 0.1, -0.5, 0.4];
+    let run = |host_points: bool| {
+        let mut m = model(DamperMode::Passive, Road::flat(), &setup);
+        let mut x = states(&m);
+        x[..8].copy_from_slice(&start);
+        m.set_states(&x);
+        // From t = 100 s the points' rounding (ulp(100) = 1.4e-14) is 1e-11 of a 1 ms step.
+        let (t0, h, n) = (100.0, 1e-3, 2000);
+        let mut distinct = std::collections::BTreeSet::new();
+        for k in 0..n {
+            let step = if host_points {
+                (t0 + (k + 1) as f64 * h) - (t0 + k as f64 * h)
+            } else {
+                h
+            };
+            distinct.insert(step.to_bits());
+            m.do_step(step).unwrap();
+        }
+        (states(&m), m.discretisations_built(), distinct.len())
+    };
+    let (exact, built_exact, _) = run(false);
+    let (host, built_host, distinct) = run(true);
+    assert!(
+        distinct > 1,
+        "the host's steps all had the same bits: the test tests nothing"
+    );
+    assert_eq!(built_exact, 1);
+    assert_eq!(
+        built_host, 1,
+        "{distinct} distinct step lengths built {built_host} tables"
+    );
+    // Each reused step spans the cached length, off by ≤ 1.4e-14 s of the host's: over 2,000
+    // steps the time base differs by < 3e-11 s, i.e. < 1e-8 of any state's change per second.
+    for i in 0..8 {
+        let scale = start[i].abs().max(1e-3);
+        assert!(
+            (exact[i] - host[i]).abs() <= 1e-8 * scale,
+            "state {i}: {} vs {}",
+            exact[i],
+            host[i]
+        );
+    }
+}
