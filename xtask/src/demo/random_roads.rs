@@ -358,11 +358,11 @@ pub fn html(rows: &[RoadRow], figures: &[Figure]) -> String {
         "<h2 id=\"iso8608\">ISO 8608 random roads</h2>\n<p>Every damper mode on roads generated \
          inside the FMU (<code>road_profile</code> = 2), classes A&ndash;D, ",
     );
-    let _ = write!(
+    let _ = writeln!(
         h,
         "seed {SEED}, {DRIVE_TIME} s of driving per run at 1 ms steps. The comfort bands are \
          those of ISO 2631-1 Annex C, which overlap. Lighter shades are the lower classes. \
-         Table: <a href=\"iso8608.csv\">iso8608.csv</a>.</p>\n"
+         Table: <a href=\"iso8608.csv\">iso8608.csv</a>.</p>"
     );
     for f in figures {
         let _ = writeln!(
