@@ -228,6 +228,11 @@ EXACT_WITH_RK4_ON_KINKS = {"passive", "self_tuning"}
 # 1/s) over one 0.1 ms substep is (h|lambda|)^5/5! = 8e-9 relative; 1e-8 of a peak bounds the
 # mixed runs (measured 1.1e-9 passive, 9.9e-12 self-tuning, worst in a Wk filter state).
 INDEPENDENCE_WITH_RK4_ON_KINKS = 1e-8
+# Semi-active steps are exact within a region of the damper law and fall back to RK4 where the
+# law switches (a kink in the force) inside the step: the issue exempts such steps from 1e-12.
+# RK4 across a kink loses an order: the stepper's own test measured 6.5e-7 of a peak at
+# 0.1 ms substeps against a 1e-5 s reference, so 1e-6 bounds it (measured here 1.4e-8).
+INDEPENDENCE_WITH_SWITCHES = 1e-6
 
 
 def _independence(unzipped, model_description, mode):
@@ -257,9 +262,9 @@ def _independence(unzipped, model_description, mode):
 @pytest.mark.parametrize("mode", list(MODES))
 def test_result_does_not_depend_on_the_communication_step(unzipped, model_description, mode):
     """Every output and state at the common communication points agrees across the steps 0.1, 1,
-    10 and 50 ms: to 1e-12 of its peak where every step takes the same arithmetic (a fixed RK4
-    grid that lands on t + h), to RK4's error where exact steps and RK4 fallbacks mix."""
-    bound = INDEPENDENCE_WITH_RK4_ON_KINKS if mode in EXACT_WITH_RK4_ON_KINKS else INDEPENDENCE
+    10 and 50 ms, to RK4's error where exact steps and RK4 fallbacks mix (road kinks; damper
+    switches in semi-active mode)."""
+    bound = INDEPENDENCE_WITH_SWITCHES if mode == "semi_active" else INDEPENDENCE_WITH_RK4_ON_KINKS
     worst = _independence(unzipped, model_description, mode)
     assert worst[0] <= bound, worst
 
