@@ -66,7 +66,7 @@ const NO_TIRE_DAMPING: [(usize, f64); 2] = [
 ];
 
 #[test]
-fn passive_on_input_heights_equals_the_table_to_round_off() {
+fn passive_on_input_heights_equals_the_table() {
     let road = road();
     let mut table = model_with(
         DamperMode::Passive,
@@ -93,13 +93,15 @@ fn passive_on_input_heights_equals_the_table_to_round_off() {
             largest = largest.max(a[i].abs());
         }
     }
-    // The two evaluate zr = y_k + s_k·(x − d_k) and y(x0) + V·s_k·τ: equal up to rounding of
-    // a few ulps of the road heights per stage, carried through 5000 steps of a damped car:
-    // 1e-12 of the largest state (≈ 1e-2) is three orders above that and far below any
-    // physical difference (a 1 mm road change moves the states by 1e-4).
+    // The table model takes exact steps (matrix exponential) wherever no wheel crosses a
+    // breakpoint, the rig RK4 substeps of 0.1 ms on every step (input roads are not split at
+    // their kinks): the two differ by RK4's error, (h·|λ|)^5/5! ≈ 1e-10 per substep on the
+    // fastest wheel mode, not by rounding (measured 4.2e-11 of the largest state). 1e-9 of the
+    // largest state bounds that and stays far below any physical difference (a 1 mm road
+    // change moves the states by 1e-4 of theirs).
     assert!(largest > 1e-3, "the road must move the car: {largest}");
     assert!(
-        worst <= 1e-12 * largest,
+        worst <= 1e-9 * largest,
         "largest state difference {worst:e} (states up to {largest:e})"
     );
 }
