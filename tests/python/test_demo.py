@@ -105,9 +105,14 @@ def test_fmpy_reproduces_the_demo_run(report, unzipped, mode):
     assert len(res) == len(demo) == round(STOP_TIME / STEP) + 1
     np.testing.assert_allclose(res["time"], demo["time"], rtol=0, atol=1e-12)
     for n in names:
-        # Relative 1e-9, with a floor far below any physical resolution for the zero crossings.
+        # Relative 1e-9, with a floor for the zero crossings: FMPy and the demo's runner compute
+        # the communication points differently, so their steps differ in the last bits, and the
+        # exact stepper's choices follow those bits (the step length a cached discretisation is
+        # built for; exact step or RK4 fallback where a step end meets a road breakpoint). Both
+        # choices are correct and agree to RK4's error, 1.1e-9 of a peak at most
+        # (test_step_accuracy's step independence): 1e-8 of the peak (measured 1e-11).
         scale = max(np.max(np.abs(demo[n])), 1e-300)
-        np.testing.assert_allclose(res[n], demo[n], rtol=1e-9, atol=1e-12 * scale,
+        np.testing.assert_allclose(res[n], demo[n], rtol=1e-9, atol=1e-8 * scale,
                                    err_msg=f"{mode}: {n} differs between FMPy and the demo")
 
 
