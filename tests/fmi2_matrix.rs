@@ -163,21 +163,7 @@ const CASE_TIMEOUT: Duration = Duration::from_secs(300);
 
 /// Runs one case in a child process; a child that outlives CASE_TIMEOUT is killed.
 fn run_child(exe: &Path, case: &str) -> Output {
-    let mut child = Command::new(exe)
-        .args([
-            "--ignored",
-            "--exact",
-            "isolated_case",
-            "--nocapture",
-            "--test-threads=1",
-        ])
-        .env(CASE_VAR, case)
-        .env("RUST_BACKTRACE", "0")
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn the test binary");
+    let mut child = spawn_child(exe, case);
     let mut stdout = child.stdout.take().unwrap();
     let mut stderr = child.stderr.take().unwrap();
     let read_out = std::thread::spawn(move || {
@@ -205,6 +191,40 @@ fn run_child(exe: &Path, case: &str) -> Output {
         status,
         stdout: read_out.join().unwrap(),
         stderr: read_err.join().unwrap(),
+    }
+}
+
+/// How often a refused process creation is retried before the case counts as failed.
+const SPAWN_ATTEMPTS: u32 = 5;
+
+/// Starts the child for one case; Wine sometimes refuses a CreateProcess under load
+/// ("Internal error", 1359), which says nothing about the FMU, so a refusal is retried.
+fn spawn_child(exe: &Path, case: &str) -> std::process::Child {
+    let mut attempt = 1;
+    loop {
+        let spawned = Command::new(exe)
+            .args([
+                "--ignored",
+                "--exact",
+                "isolated_case",
+                "--nocapture",
+                "--test-threads=1",
+            ])
+            .env(CASE_VAR, case)
+            .env("RUST_BACKTRACE", "0")
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn();
+        match spawned {
+            Ok(child) => return child,
+            Err(e) if attempt < SPAWN_ATTEMPTS => {
+                eprintln!("{case}: spawning the child failed ({e}), attempt {attempt}; retrying");
+                std::thread::sleep(Duration::from_millis(500 * u64::from(attempt)));
+                attempt += 1;
+            }
+            Err(e) => panic!("spawn the test binary for {case}: {e} after {attempt} attempts"),
+        }
     }
 }
 
