@@ -306,12 +306,10 @@ impl Plant {
         }
         let (law, feedforward, limit) = match (self.mode, self.controller.as_ref()) {
             (DamperMode::Passive, _) => {
-                // Only the wheels meet the road.
-                let behind = front - wheelbase;
-                if self.crosses_breakpoint(front, front + travel)
-                    || self.crosses_breakpoint(behind, behind + travel)
-                {
-                    return None;
+                // Only the wheels meet the road: split the step where they cross breakpoints.
+                let span = Span { h, speed, moment };
+                if let Some(x) = self.passive_across_breakpoints(x, span) {
+                    return x;
                 }
                 (LinearLaw::Passive, [0.0; 2], f64::INFINITY)
             }
@@ -346,14 +344,144 @@ impl Plant {
             feedforward,
             limit,
         )?;
-        let mut out = *x;
-        out[..8].copy_from_slice(&e.mech);
-        out[COMFORT..COMFORT + WK_STATES].copy_from_slice(&e.wk);
-        out[DISTANCE] = x[DISTANCE] + travel;
-        out[ENERGY] = x[ENERGY] + e.energy;
-        out[WEIGHTED_ENERGY] = x[WEIGHTED_ENERGY] + e.weighted_energy;
-        out[WEIGHTED_DOSE] = x[WEIGHTED_DOSE] + e.weighted_dose;
-        Some(out)
+        Some(exact_result(x, &e, travel))
+    }
+
+    /// The passive step of `h` s split into pieces where the wheels cross road breakpoints
+    /// ([`ExactStepper::passive_pieces`]): Some(the result, None when even that failed and
+    /// RK4 must step) where a wheel crosses one, None when none does (one cached step then).
+    fn passive_across_breakpoints(
+        &mut self,
+        x: &[f64; N_STATES],
+        span: Span,
+    ) -> Option<Option<[f64; N_STATES]>> {
+        let front = self.control.start_position + x[DISTANCE];
+        let travel = span.speed * span.h;
+        let behind = front - self.car.params.wheelbase();
+        if !(self.crosses_breakpoint(front, front + travel)
+            || self.crosses_breakpoint(behind, behind + travel))
+        {
+            return None;
+        }
+        Some(self.passive_span(x, span, 0))
+    }
+
+    /// `h` s of [`Plant::passive_across_breakpoints`] from `x`: one call of the stepper, or
+    /// (more breakpoints than [`stepper::MAX_PIECES`] holds: 10 ms across the paper bump
+    /// meets 111 per wheel) its two halves, each as this, at most [`MAX_HALVINGS`] deep.
+    fn passive_span(
+        &mut self,
+        x: &[f64; N_STATES],
+        span: Span,
+        depth: u32,
+    ) -> Option<[f64; N_STATES]> {
+        if let Some(next) = self.passive_chunk(x, span) {
+            return next;
+        }
+        if depth >= MAX_HALVINGS {
+            return None;
+        }
+        let h = 0.5 * span.h;
+        let [m, dm] = span.moment;
+        let first = Span { h, ..span };
+        let second = Span {
+            h,
+            moment: [m + dm * h, dm],
+            ..span
+        };
+        let mid = self.passive_span(x, first, depth + 1)?;
+        self.passive_span(&mid, second, depth + 1)
+    }
+
+    /// [`Plant::passive_span`] in one call of the stepper: None when the breakpoints do not
+    /// fit in [`stepper::MAX_PIECES`], Some(None) when the stepper refused.
+    fn passive_chunk(
+        &mut self,
+        x: &[f64; N_STATES],
+        span: Span,
+    ) -> Option<Option<[f64; N_STATES]>> {
+        let front = self.control.start_position + x[DISTANCE];
+        let wheels = [front, front - self.car.params.wheelbase()];
+        let mut times = [0.0; stepper::MAX_PIECES - 1];
+        let n = self.breakpoint_times(wheels, span.speed * span.h, span.speed, &mut times)?;
+        Some(self.pieces_from(x, span, &times[..n]))
+    }
+
+    /// The passive step of `h` s from `x` in the pieces between the breakpoint `times`.
+    fn pieces_from(
+        &mut self,
+        x: &[f64; N_STATES],
+        span: Span,
+        times: &[f64],
+    ) -> Option<[f64; N_STATES]> {
+        let Span { h, speed, moment } = span;
+        let n = times.len();
+        let front = self.control.start_position + x[DISTANCE];
+        let wheels = [front, front - self.car.params.wheelbase()];
+        let travel = speed * h;
+        let mut pieces = [stepper::Piece::default(); stepper::MAX_PIECES];
+        for k in 0..=n {
+            let start = if k == 0 { 0.0 } else { times[k - 1] };
+            let end = if k == n { h } else { times[k] };
+            let mut road = RoadInput::default();
+            for (i, p) in wheels.into_iter().enumerate() {
+                // The segment is the one under the wheel mid-piece: at the piece's start the
+                // wheel sits on a breakpoint, where round-off would pick a side.
+                let (y, slope) = road_ahead(&self.road, p + speed * 0.5 * (start + end));
+                road.height[i] = y - slope * speed * 0.5 * (end - start);
+                road.rate[i] = speed * slope;
+            }
+            pieces[k] = stepper::Piece { start, road };
+        }
+        let mech: [f64; 8] = std::array::from_fn(|i| x[i]);
+        let wk: [f64; WK_STATES] = std::array::from_fn(|i| x[COMFORT + i]);
+        let e = self.exact.passive_pieces(
+            &self.car,
+            &self.wk,
+            h,
+            speed,
+            &mech,
+            &wk,
+            &pieces[..=n],
+            moment,
+        )?;
+        Some(exact_result(x, &e, travel))
+    }
+
+    /// Times (s after the step's start, ascending, into `times`) at which the wheels at
+    /// `wheels` (m) meet a change of road slope while travelling `travel` m at `speed` m/s,
+    /// as [`road_ahead`] sees the road; their number, or None when there are more than
+    /// `times` holds.
+    fn breakpoint_times(
+        &self,
+        wheels: [f64; 2],
+        travel: f64,
+        speed: f64,
+        times: &mut [f64],
+    ) -> Option<usize> {
+        let Some((first, last)) = self.rough else {
+            return Some(0);
+        };
+        let d = self.road.distances();
+        let changes = self.road.slope_changes();
+        let mut n = 0;
+        for p in wheels {
+            let (lo, hi) = (p + SEGMENT_LOOKAHEAD, p + travel + SEGMENT_LOOKAHEAD);
+            if !(hi >= first && lo < last) {
+                continue;
+            }
+            let j0 = d.partition_point(|&b| b <= lo);
+            let j1 = d.partition_point(|&b| b < hi).max(j0);
+            for j in j0..j1 {
+                if changes[j] != 0.0 {
+                    *times.get_mut(n)? = (d[j] - lo) / speed;
+                    n += 1;
+                }
+            }
+        }
+        // Two ascending runs, one per wheel, merged in place (no allocation).
+        times[..n].sort_unstable_by(f64::total_cmp);
+        Some(n)
     }
 
     /// Whether a wheel going from `from` to `to` (m) meets a change of road slope on the way,
@@ -514,6 +642,30 @@ fn write_corners(
         out[rear] = v[1];
     }
 }
+
+/// The full state after an exact step from `x` that travelled `travel` m.
+fn exact_result(x: &[f64; N_STATES], e: &stepper::ExactStep, travel: f64) -> [f64; N_STATES] {
+    let mut out = *x;
+    out[..8].copy_from_slice(&e.mech);
+    out[COMFORT..COMFORT + WK_STATES].copy_from_slice(&e.wk);
+    out[DISTANCE] = x[DISTANCE] + travel;
+    out[ENERGY] = x[ENERGY] + e.energy;
+    out[WEIGHTED_ENERGY] = x[WEIGHTED_ENERGY] + e.weighted_energy;
+    out[WEIGHTED_DOSE] = x[WEIGHTED_DOSE] + e.weighted_dose;
+    out
+}
+
+/// A stretch of a step: its length h (s), the speed (m/s), and the pitch moment M (N·m) and
+/// its rate Ṁ (N·m/s) at its start.
+#[derive(Debug, Clone, Copy)]
+struct Span {
+    h: f64,
+    speed: f64,
+    moment: [f64; 2],
+}
+
+/// How often a passive step with more breakpoints than the stepper takes at once is halved.
+const MAX_HALVINGS: u32 = 16;
 
 /// How far ahead of a wheel (m) the road segment is chosen. The road rate jumps at every
 /// breakpoint, and RK4 stages land exactly on breakpoints whenever the distance per substep is

@@ -78,6 +78,85 @@ const GAUSS_WEIGHTS: [f64; 5] = [
 type Augmented = SVector<f64, AUGMENTED>;
 type Transition = SMatrix<f64, AUGMENTED, AUGMENTED>;
 
+/// Rows of the fused propagation of one sub-interval: the moving states (mechanical and Wk),
+/// z̈ and a_w at the 5 Gauss nodes, and the two demands at the 5 nodes.
+const FUSED: usize = ROAD_HEIGHT + 22;
+/// Where z̈ at the nodes starts in the fused rows (then a_w, then the demands [front, rear]
+/// at the 5 nodes and at the sub-interval's end).
+const HEAVE_AT: usize = ROAD_HEIGHT;
+const WEIGHTED_AT: usize = HEAVE_AT + 5;
+const DEMAND_AT: usize = WEIGHTED_AT + 5;
+/// The fused rows a law without a force to check needs.
+const UNCHECKED: usize = DEMAND_AT;
+
+/// The fused rows, column by column: a sub-interval is then the sum of the columns scaled by
+/// the state's entries, which vectorises and skips the entries that are 0 (the inputs on a
+/// level road, the pitch moment, the feed-forward of a passive car).
+type Fused = [[f64; FUSED]; AUGMENTED];
+
+/// Rows of the Taylor generator ([`Discretisation::generator`]): F, then the z̈ and a_w rows.
+const TAYLOR_ROWS: usize = AUGMENTED + 2;
+/// Most terms of a Taylor propagation; a piece whose series has not converged by then goes
+/// to RK4.
+const TAYLOR_TERMS: usize = 40;
+/// A Taylor series stops at the first term below this fraction of every state's largest term
+/// so far: the rest sum to less than the rounding of that state.
+const TAYLOR_TOLERANCE: f64 = 1e-17;
+/// Longest stretch one Taylor series propagates, s; longer pieces are cut into equal parts.
+/// The terms of e^{Fτ}·z grow as (τ·‖F‖)^n/n! before they decay; ‖F‖ ≈ 5000 1/s (a tire's
+/// stiffness over an unsprung mass) keeps the largest term below ≈ 1e2 of the result at
+/// 1 ms, i.e. the cancellation costs 2 of 16 digits at worst.
+const TAYLOR_LONGEST: f64 = 1e-3;
+/// Most pieces an exact passive step is split into at road breakpoints; a step with more
+/// takes the RK4 substeps.
+pub const MAX_PIECES: usize = 48;
+
+/// The first `R` fused rows applied to `z`: Σ_j z_j·column_j, by 4-wide fused multiply-adds
+/// where the CPU has them (`fma`, see [`ExactStepper::fma`]).
+#[inline(always)]
+fn combine<const R: usize>(columns: &Fused, z: &[f64; AUGMENTED], fma: bool) -> [f64; R] {
+    const { assert!(R <= FUSED) };
+    #[cfg(target_arch = "x86_64")]
+    if fma {
+        // SAFETY: `fma` is true only where the running CPU reported AVX2 and FMA.
+        return unsafe { combine_fma::<R>(columns, z) };
+    }
+    let _ = fma;
+    combine_portable::<R>(columns, z)
+}
+
+/// [`combine`] with AVX2 and FMA: the 24 columns are 24 runs of vfmadd over the rows, a
+/// quarter of the SSE2 instructions. A fused multiply-add rounds once where mul + add rounds
+/// twice: the two paths agree to the last bit or two, far below the model's accuracy.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn combine_fma<const R: usize>(columns: &Fused, z: &[f64; AUGMENTED]) -> [f64; R] {
+    let mut acc = [0.0; R];
+    for (column, &zj) in columns.iter().zip(z) {
+        if zj != 0.0 {
+            for (a, &cj) in acc.iter_mut().zip(column) {
+                *a = cj.mul_add(zj, *a);
+            }
+        }
+    }
+    acc
+}
+
+/// [`combine`] on any CPU (x86-64's baseline SSE2: 2-wide mul and add).
+#[inline(always)]
+fn combine_portable<const R: usize>(columns: &Fused, z: &[f64; AUGMENTED]) -> [f64; R] {
+    let mut acc = [0.0; R];
+    for (column, &zj) in columns.iter().zip(z) {
+        if zj != 0.0 {
+            // R ≤ FUSED: the zip ends with acc.
+            for (a, &cj) in acc.iter_mut().zip(column) {
+                *a += cj * zj;
+            }
+        }
+    }
+    acc
+}
+
 /// States below this fraction of their nominal magnitude are set to exactly 0 after a step.
 ///
 /// On a flat road every state decays towards 0 and, left alone, reaches subnormal numbers
@@ -108,6 +187,16 @@ type Key = (f64, f64, usize, u8);
 /// step (measured: 95 µs per step instead of 1–3 µs in a sweep). Reusing the cached length
 /// moves one step's end by at most 1e-9 of the step, an error far below the model's 1e-4.
 const SAME_STEP: f64 = 1e-9;
+
+/// The key of a step of `h` s at `speed` m/s under `law`.
+fn key(law: LinearLaw, h: f64, speed: f64) -> Key {
+    (
+        h,
+        speed,
+        super::solver::substeps(h, MAX_SUBINTERVAL),
+        law.tag(),
+    )
+}
 
 /// Whether a cached key serves a step: same law, speed and sub-interval count, and a step
 /// length within [`SAME_STEP`] of the cached one.
@@ -179,21 +268,19 @@ pub fn region(d: f64, v: f64, c_min: f64, c_max: f64) -> Region {
 struct Discretisation {
     key: Option<Key>,
     /// The rows of e^{F·h_sub} (h_sub = h / sub-intervals) that move the car and the Wk
-    /// filter; the inputs below them are propagated in closed form.
-    transition: SMatrix<f64, ROAD_HEIGHT, AUGMENTED>,
+    /// filter (the inputs below them are propagated in closed form), then the rows mapping
+    /// the state at a sub-interval's start to z̈ (m/s²) and a_w (m/s²) at each Gauss node and
+    /// to the demands (N) at the nodes and the end, column by column ([`Fused`]).
+    fused: Fused,
     /// h_sub, s.
     sub: f64,
-    /// Rows mapping the state at a sub-interval's start to z̈ (m/s²) and a_w (m/s²) at each
-    /// Gauss node, and the node weights times h_sub / 2 (s).
-    heave_rows: [Augmented; 5],
-    weighted_rows: [Augmented; 5],
+    /// F itself, then the rows giving z̈ and a_w, column by column: the Taylor series of a
+    /// piece of road whose length has no cached e^{Fτ} ([`ExactStepper::taylor`]).
+    generator: Fused,
     /// Rows giving the checked signals ([`Checks`]) at each Gauss node, and at a
     /// sub-interval's start.
     check_rows: [Checks; 5],
     check: Checks,
-    /// Their first two rows (the demands) apart, contiguous for the self-tuning check.
-    demand_rows: [Demands; 5],
-    demand: Demands,
     /// Bound on the bending of each switching function between two checked points, per unit
     /// of |z_j| at the sub-interval's start (see [`switching_margins`]).
     bend: SMatrix<f64, 6, AUGMENTED>,
@@ -204,21 +291,16 @@ struct Discretisation {
 /// the relative velocities v1, v2 (m/s), and the semi-active switching functions
 /// d_i + c_min·v_i and d_i + c_max·v_i (N).
 type Checks = SMatrix<f64, 8, AUGMENTED>;
-/// The demand rows d1, d2 (N) of [`Checks`].
-type Demands = SMatrix<f64, 2, AUGMENTED>;
 
 impl Default for Discretisation {
     fn default() -> Self {
         Self {
             key: None,
-            transition: SMatrix::zeros(),
+            fused: [[0.0; FUSED]; AUGMENTED],
             sub: 0.0,
-            heave_rows: [Augmented::zeros(); 5],
-            weighted_rows: [Augmented::zeros(); 5],
+            generator: [[0.0; FUSED]; AUGMENTED],
             check_rows: [Checks::zeros(); 5],
             check: Checks::zeros(),
-            demand_rows: [Demands::zeros(); 5],
-            demand: Demands::zeros(),
             bend: SMatrix::zeros(),
             weights: [0.0; 5],
         }
@@ -238,6 +320,23 @@ pub struct ExactStepper {
     taken: u64,
     /// Discretisations built so far (each costs several matrix exponentials).
     built: u64,
+    /// Whether the CPU has AVX2 and FMA, asked once per instance (see [`combine_fma`]).
+    fma: bool,
+    /// The length (s) of the last piece between two breakpoints that found no cached
+    /// discretisation: a second piece of that length gets one (a uniformly spaced table
+    /// repeats it), a table of ever-different spacings stays on Taylor series.
+    wanted: f64,
+}
+
+/// One piece of an exact passive step between road breakpoints: where it starts (s after
+/// the step's start) and the road under the wheels from there (heights and rates, constant
+/// rates until the next piece).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Piece {
+    /// Start, s after the step's start.
+    pub start: f64,
+    /// Road heights (m) and rates (m/s) under the wheels at the start.
+    pub road: RoadInput,
 }
 
 /// The end of one exact step: the mechanical and Wk states and the three comfort increments.
@@ -251,6 +350,19 @@ pub struct ExactStep {
     pub energy: f64,
     pub weighted_energy: f64,
     pub weighted_dose: f64,
+}
+
+impl ExactStep {
+    /// The end of a step from the augmented state `z` and the comfort increments `sums`.
+    fn from_augmented(z: &[f64; AUGMENTED], sums: [f64; 3]) -> Self {
+        Self {
+            mech: std::array::from_fn(|i| z[i]),
+            wk: std::array::from_fn(|i| z[WK + i]),
+            energy: sums[0],
+            weighted_energy: sums[1],
+            weighted_dose: sums[2],
+        }
+    }
 }
 
 /// The corners' relative velocities v_i = żs_i − żu_i (m/s) of mechanical state `mech`.
@@ -338,6 +450,32 @@ fn generator(
     (f, heave, weighted, check)
 }
 
+/// The rows `c`·e^{Fτ} by the series Σ c·(Fτ)^n/n!, summed until a term is below
+/// [`TAYLOR_TOLERANCE`] of every entry's largest term (τ ≤ 1 ms: see [`TAYLOR_LONGEST`] for the
+/// digits the growing terms cost, 2 at worst); 60 terms at most, far more than 1 ms needs.
+fn rows_after(
+    f: &Transition,
+    c: SMatrix<f64, 4, AUGMENTED>,
+    tau: f64,
+) -> SMatrix<f64, 4, AUGMENTED> {
+    let mut sum = c;
+    let mut term = c;
+    let mut largest = c.abs();
+    for n in 1..60 {
+        term = term * f * (tau / n as f64);
+        sum += term;
+        largest = largest.zip_map(&term, |l, t| l.max(t.abs()));
+        if term
+            .iter()
+            .zip(largest.iter())
+            .all(|(t, l)| t.abs() <= TAYLOR_TOLERANCE * l)
+        {
+            break;
+        }
+    }
+    sum
+}
+
 /// Longest gap between two checked points of a sub-interval, as a fraction of it: its start,
 /// the 5 Gauss nodes and its end (nodes 2–3 and 3–4 are 0.269 apart).
 const CHECK_GAP: f64 = 0.27;
@@ -368,11 +506,37 @@ impl Default for ExactStepper {
             next: 0,
             taken: 0,
             built: 0,
+            fma: has_fma(),
+            wanted: f64::NAN,
         }
     }
 }
 
+/// Whether the running CPU has AVX2 and FMA.
+fn has_fma() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
 impl ExactStepper {
+    /// The slot already holding the discretisation for `key`, if any.
+    fn cached(&self, key: Key) -> Option<usize> {
+        self.slots
+            .iter()
+            .position(|d| d.key.is_some_and(|k| same_key(k, key)))
+    }
+
+    /// Whether steps use the AVX2/FMA kernel; tests switch it off to compare both paths.
+    pub fn set_fma(&mut self, on: bool) {
+        self.fma = on && has_fma();
+    }
+
     /// Exact steps taken since the instance was created.
     pub fn taken(&self) -> u64 {
         self.taken
@@ -400,39 +564,68 @@ impl ExactStepper {
         h: f64,
         speed: f64,
     ) -> usize {
-        let parts = super::solver::substeps(h, MAX_SUBINTERVAL);
-        let key = (h, speed, parts, law.tag());
-        if let Some(i) = self
-            .slots
-            .iter()
-            .position(|d| d.key.is_some_and(|k| same_key(k, key)))
-        {
+        let key = key(law, h, speed);
+        if let Some(i) = self.cached(key) {
             return i;
         }
         let slot = self.next;
         self.next = (slot + 1) % SLOTS;
         self.built += 1;
         let d = &mut self.slots[slot];
-        let sub = h / parts as f64;
+        let sub = h / key.2 as f64;
         let (f, heave, weighted, check) = generator(car, wk, law);
         let full = (f * sub).exp();
-        d.transition = full.fixed_rows::<ROAD_HEIGHT>(0).into_owned();
         d.sub = sub;
+        for (j, column) in d.generator.iter_mut().enumerate() {
+            for i in 0..AUGMENTED {
+                column[i] = f[(i, j)];
+            }
+            column[AUGMENTED] = heave[j];
+            column[AUGMENTED + 1] = weighted[j];
+        }
         d.check = check;
-        d.demand = check.fixed_rows::<2>(0).into_owned();
+        let end_demand = check.fixed_rows::<2>(0) * full;
+        let switching = matches!(law, LinearLaw::SemiActive(..));
         let mut phis = [Transition::identity(); 7];
         for (i, &x) in GAUSS_NODES.iter().enumerate() {
             let tau = 0.5 * sub * (1.0 + x);
-            let phi = (f * tau).exp();
-            d.heave_rows[i] = (heave.transpose() * phi).transpose();
-            d.weighted_rows[i] = (weighted.transpose() * phi).transpose();
-            d.check_rows[i] = check * phi;
-            d.demand_rows[i] = d.check_rows[i].fixed_rows::<2>(0).into_owned();
+            // The semi-active bending bound needs e^{Fτ} itself; the other laws need only
+            // four rows of it, c·e^{Fτ}, a quarter of the work by their own series.
+            let rows = if switching {
+                let phi = (f * tau).exp();
+                d.check_rows[i] = check * phi;
+                phis[i + 1] = phi;
+                let mut rows = SMatrix::<f64, 4, AUGMENTED>::zeros();
+                rows.set_row(0, &(heave.transpose() * phi));
+                rows.set_row(1, &(weighted.transpose() * phi));
+                rows.fixed_rows_mut::<2>(2)
+                    .copy_from(&d.check_rows[i].fixed_rows::<2>(0));
+                rows
+            } else {
+                let mut rows = SMatrix::<f64, 4, AUGMENTED>::zeros();
+                rows.set_row(0, &heave.transpose());
+                rows.set_row(1, &weighted.transpose());
+                rows.fixed_rows_mut::<2>(2)
+                    .copy_from(&check.fixed_rows::<2>(0));
+                rows_after(&f, rows, tau)
+            };
+            for (j, column) in d.fused.iter_mut().enumerate() {
+                column[HEAVE_AT + i] = rows[(0, j)];
+                column[WEIGHTED_AT + i] = rows[(1, j)];
+                column[DEMAND_AT + 2 * i] = rows[(2, j)];
+                column[DEMAND_AT + 2 * i + 1] = rows[(3, j)];
+            }
             d.weights[i] = 0.5 * sub * GAUSS_WEIGHTS[i];
-            phis[i + 1] = phi;
+        }
+        for (j, column) in d.fused.iter_mut().enumerate() {
+            for i in 0..ROAD_HEIGHT {
+                column[i] = full[(i, j)];
+            }
+            column[DEMAND_AT + 10] = end_demand[(0, j)];
+            column[DEMAND_AT + 11] = end_demand[(1, j)];
         }
         phis[6] = full;
-        d.bend = if matches!(law, LinearLaw::SemiActive(..)) {
+        d.bend = if switching {
             switching_margins(&f, &check, &phis, CHECK_GAP * sub)
         } else {
             SMatrix::zeros()
@@ -462,9 +655,9 @@ impl ExactStepper {
         feedforward: [f64; 2],
         force_limit: f64,
     ) -> Option<ExactStep> {
-        let mut z = Augmented::zeros();
-        z.fixed_rows_mut::<8>(0).copy_from_slice(mech);
-        z.fixed_rows_mut::<WK_STATES>(WK).copy_from_slice(wk_state);
+        let mut z = [0.0; AUGMENTED];
+        z[..8].copy_from_slice(mech);
+        z[WK..WK + WK_STATES].copy_from_slice(wk_state);
         z[ROAD_HEIGHT] = road.height[0];
         z[ROAD_HEIGHT + 1] = road.height[1];
         z[ROAD_RATE] = road.rate[0];
@@ -501,82 +694,217 @@ impl ExactStepper {
         };
         let slot = self.prepare(car, wk, law, h, speed);
         let d = &self.slots[slot];
-        let checked = !matches!(law, LinearLaw::Passive);
-        let switching = matches!(law, LinearLaw::SemiActive(..));
-        let bound = FORCE_MARGIN * force_limit;
-        let within = |u: SVector<f64, 2>| u[0].abs() <= bound && u[1].abs() <= bound;
-        // Signs the switching functions (v, d + c_min·v, d + c_max·v) keep over the step.
-        let signs = if switching {
-            (d.check.fixed_rows::<6>(2) * z).map(f64::signum)
-        } else {
-            SVector::zeros()
-        };
-        // Every switching function keeps its sign, clear of 0 by the bending margin (and
-        // |v| ≥ 1e-9 m/s, so the projection's rule for tiny v cannot apply at the points;
-        // between them a dip below 1e-9 m/s changes the force by under c_max·1e-9 N).
-        let clear = |s: SVector<f64, 8>, margin: &SVector<f64, 6>| {
-            within(s.fixed_rows::<2>(0).into_owned())
-                && (!switching
-                    || (0..6).all(|i| {
-                        let x = s[2 + i] * signs[i];
-                        x > margin[i] && (i >= 2 || x >= 1e-9)
-                    }))
-        };
-        // Self-tuning needs only the demand rows.
-        let passes = |rows: &Checks, demand: &Demands, z: &Augmented, margin: &SVector<f64, 6>| {
-            if switching {
-                clear(rows * z, margin)
-            } else {
-                !checked || within(demand * z)
-            }
-        };
-        let check_start = |z: &Augmented| -> Option<SVector<f64, 6>> {
-            let margin = if switching {
-                d.bend * z.abs()
-            } else {
-                SVector::zeros()
-            };
-            passes(&d.check, &d.demand, z, &margin).then_some(margin)
-        };
-        let mut margin = check_start(&z)?;
-        let (mut energy, mut weighted_energy, mut weighted_dose) = (0.0, 0.0, 0.0);
         let parts = d.key.map_or(1, |k| k.2);
-        for _ in 0..parts {
-            for i in 0..5 {
-                if !passes(&d.check_rows[i], &d.demand_rows[i], &z, &margin) {
+        let bound = FORCE_MARGIN * force_limit;
+        let within = |u: &[f64]| u.iter().all(|f| f.abs() <= bound);
+        let mut sums = [0.0; 3];
+        match law {
+            LinearLaw::Passive => {
+                for _ in 0..parts {
+                    let acc = combine::<UNCHECKED>(&d.fused, &z, self.fma);
+                    d.advance(&acc, &mut z, &mut sums);
+                }
+            }
+            LinearLaw::Feedback(_) => {
+                let start = d.check.fixed_rows::<2>(0) * Augmented::from(z);
+                if !within(start.as_slice()) {
                     return None;
                 }
-                let zdd = d.heave_rows[i].dot(&z);
-                let aw = d.weighted_rows[i].dot(&z);
-                let aw2 = aw * aw;
-                energy += d.weights[i] * zdd * zdd;
-                weighted_energy += d.weights[i] * aw2;
-                weighted_dose += d.weights[i] * aw2 * aw2;
+                for _ in 0..parts {
+                    let acc = combine::<FUSED>(&d.fused, &z, self.fma);
+                    // The demands at the nodes and at the end; the end is the next start.
+                    if !within(&acc[DEMAND_AT..]) {
+                        return None;
+                    }
+                    d.advance(&acc, &mut z, &mut sums);
+                }
             }
-            let moving = d.transition * z;
-            z.fixed_rows_mut::<ROAD_HEIGHT>(0).copy_from(&moving);
-            // Affine road heights and pitch moment, constant rates and feed-forward.
-            z[ROAD_HEIGHT] += z[ROAD_RATE] * d.sub;
-            z[ROAD_HEIGHT + 1] += z[ROAD_RATE + 1] * d.sub;
-            z[MOMENT] += z[MOMENT_RATE] * d.sub;
-            // The end is checked against this sub-interval's margin and gives the next one's.
-            if !passes(&d.check, &d.demand, &z, &margin) {
-                return None;
+            LinearLaw::SemiActive(..) => {
+                // Signs the switching functions (v, d + c_min·v, d + c_max·v) keep over the
+                // step, every one clear of 0 by the bending margin at every checked point
+                // (and |v| ≥ 1e-9 m/s, so the projection's rule for tiny v cannot apply at
+                // the points; between them a dip below 1e-9 m/s changes the force by under
+                // c_max·1e-9 N).
+                let mut zv = Augmented::from(z);
+                let signs = (d.check.fixed_rows::<6>(2) * zv).map(f64::signum);
+                let clear = |s: SVector<f64, 8>, margin: &SVector<f64, 6>| {
+                    within(&[s[0], s[1]])
+                        && (0..6).all(|i| {
+                            let x = s[2 + i] * signs[i];
+                            x > margin[i] && (i >= 2 || x >= 1e-9)
+                        })
+                };
+                let mut margin = d.bend * zv.abs();
+                if !clear(d.check * zv, &margin) {
+                    return None;
+                }
+                for _ in 0..parts {
+                    if !d.check_rows.iter().all(|rows| clear(rows * zv, &margin)) {
+                        return None;
+                    }
+                    let acc = combine::<UNCHECKED>(&d.fused, &z, self.fma);
+                    d.advance(&acc, &mut z, &mut sums);
+                    zv = Augmented::from(z);
+                    // The end against this sub-interval's margin, then its own for the next.
+                    if !clear(d.check * zv, &margin) {
+                        return None;
+                    }
+                    margin = d.bend * zv.abs();
+                    if !clear(d.check * zv, &margin) {
+                        return None;
+                    }
+                }
             }
-            margin = check_start(&z)?;
         }
         self.taken += 1;
-        let mut out = ExactStep {
-            mech: [0.0; 8],
-            wk: [0.0; WK_STATES],
-            energy,
-            weighted_energy,
-            weighted_dose,
-        };
-        out.mech.copy_from_slice(z.fixed_rows::<8>(0).as_slice());
-        out.wk
-            .copy_from_slice(z.fixed_rows::<WK_STATES>(WK).as_slice());
-        Some(out)
+        Some(ExactStep::from_augmented(&z, sums))
+    }
+}
+
+impl ExactStepper {
+    /// One exact passive step of `h` s at constant `speed` across road breakpoints: the
+    /// `pieces` (sorted by start, the first at 0) each hold a road of constant rates until
+    /// the next one. A piece whose length has a cached e^{Fτ} (the 1 mm segments of the
+    /// paper bump all have one length at one speed) is propagated by it; the others (the
+    /// partial pieces at the step's ends) by the Taylor series of e^{Fτ}·z, summed to
+    /// rounding. ∫z̈², ∫a_w², ∫a_w⁴ by 5-point Gauss–Legendre on every piece, where they are
+    /// smooth. None (RK4 then) when a Taylor series does not converge.
+    #[allow(clippy::too_many_arguments)]
+    pub fn passive_pieces(
+        &mut self,
+        car: &HalfCar,
+        wk: &WeightingFilter,
+        h: f64,
+        speed: f64,
+        mech: &[f64; 8],
+        wk_state: &[f64; WK_STATES],
+        pieces: &[Piece],
+        moment: [f64; 2],
+    ) -> Option<ExactStep> {
+        let law = LinearLaw::Passive;
+        let mut z = [0.0; AUGMENTED];
+        z[..8].copy_from_slice(mech);
+        z[WK..WK + WK_STATES].copy_from_slice(wk_state);
+        let mut sums = [0.0; 3];
+        for (k, piece) in pieces.iter().enumerate() {
+            let end = pieces.get(k + 1).map_or(h, |p| p.start);
+            let length = end - piece.start;
+            if length <= 0.0 {
+                continue;
+            }
+            // The road and moment are re-anchored at every piece: nothing drifts.
+            z[ROAD_HEIGHT..ROAD_HEIGHT + 2].copy_from_slice(&piece.road.height);
+            z[ROAD_RATE..ROAD_RATE + 2].copy_from_slice(&piece.road.rate);
+            z[MOMENT] = moment[0] + moment[1] * piece.start;
+            z[MOMENT_RATE] = moment[1];
+            // Both ends on breakpoints: a whole segment, whose length recurs.
+            let between = k > 0 && k + 1 < pieces.len();
+            let key = key(law, length, speed);
+            let slot = match self.cached(key) {
+                Some(slot) => Some(slot),
+                None if between && same_key((self.wanted, speed, key.2, key.3), key) => {
+                    Some(self.prepare(car, wk, law, length, speed))
+                }
+                None => {
+                    if between {
+                        self.wanted = length;
+                    }
+                    None
+                }
+            };
+            match slot {
+                Some(slot) => {
+                    let d = &self.slots[slot];
+                    for _ in 0..key.2 {
+                        let acc = combine::<UNCHECKED>(&d.fused, &z, self.fma);
+                        d.advance(&acc, &mut z, &mut sums);
+                    }
+                }
+                None => {
+                    // Any passive slot at this speed holds F (it does not depend on h).
+                    let slot = self.prepare(car, wk, law, h, speed);
+                    let parts = super::solver::substeps(length, TAYLOR_LONGEST);
+                    for _ in 0..parts {
+                        self.taylor(slot, length / parts as f64, &mut z, &mut sums)?;
+                    }
+                }
+            }
+        }
+        self.taken += 1;
+        Some(ExactStep::from_augmented(&z, sums))
+    }
+
+    /// Moves `z` over `length` s by the Taylor series Σ (length·F)^n·z/n! of the generator in
+    /// `slot`, adding the piece's comfort integrals to `sums` from the series of z̈ and a_w
+    /// at the Gauss nodes. None when the series has not converged in [`TAYLOR_TERMS`].
+    fn taylor(
+        &self,
+        slot: usize,
+        length: f64,
+        z: &mut [f64; AUGMENTED],
+        sums: &mut [f64; 3],
+    ) -> Option<()> {
+        let g = &self.slots[slot].generator;
+        let mut term = *z;
+        let mut largest = term.map(f64::abs);
+        // Coefficients of z̈(θ·length) and a_w(θ·length) as polynomials in θ.
+        let mut heave = [0.0; TAYLOR_TERMS];
+        let mut weighted = [0.0; TAYLOR_TERMS];
+        let mut used = 0;
+        for n in 0..TAYLOR_TERMS {
+            let acc = combine::<TAYLOR_ROWS>(g, &term, self.fma);
+            heave[n] = acc[AUGMENTED];
+            weighted[n] = acc[AUGMENTED + 1];
+            used = n + 1;
+            let scale = length / (n + 1) as f64;
+            let mut negligible = true;
+            for i in 0..AUGMENTED {
+                let t = acc[i] * scale;
+                term[i] = t;
+                z[i] += t;
+                largest[i] = largest[i].max(t.abs());
+                negligible &= t.abs() <= TAYLOR_TOLERANCE * largest[i];
+            }
+            if negligible {
+                break;
+            }
+            if n + 1 == TAYLOR_TERMS {
+                return None;
+            }
+        }
+        let at = |c: &[f64], theta: f64| c[..used].iter().rev().fold(0.0, |p, &x| p * theta + x);
+        for (x, w) in GAUSS_NODES.iter().zip(GAUSS_WEIGHTS) {
+            let theta = 0.5 * (1.0 + x);
+            let zdd = at(&heave, theta);
+            let aw = at(&weighted, theta);
+            let aw2 = aw * aw;
+            let weight = 0.5 * length * w;
+            sums[0] += weight * zdd * zdd;
+            sums[1] += weight * aw2;
+            sums[2] += weight * aw2 * aw2;
+        }
+        Some(())
+    }
+}
+
+impl Discretisation {
+    /// Moves `z` over one sub-interval from the fused rows `acc` applied to it, and adds the
+    /// sub-interval's ∫z̈², ∫a_w², ∫a_w⁴ to `sums`.
+    #[inline(always)]
+    fn advance(&self, acc: &[f64], z: &mut [f64; AUGMENTED], sums: &mut [f64; 3]) {
+        for i in 0..5 {
+            let zdd = acc[HEAVE_AT + i];
+            let aw = acc[WEIGHTED_AT + i];
+            let aw2 = aw * aw;
+            sums[0] += self.weights[i] * zdd * zdd;
+            sums[1] += self.weights[i] * aw2;
+            sums[2] += self.weights[i] * aw2 * aw2;
+        }
+        z[..ROAD_HEIGHT].copy_from_slice(&acc[..ROAD_HEIGHT]);
+        // Affine road heights and pitch moment, constant rates and feed-forward.
+        z[ROAD_HEIGHT] += z[ROAD_RATE] * self.sub;
+        z[ROAD_HEIGHT + 1] += z[ROAD_RATE + 1] * self.sub;
+        z[MOMENT] += z[MOMENT_RATE] * self.sub;
     }
 }
 

@@ -327,3 +327,127 @@ fn steps_that_differ_in_their_last_bits_share_one_discretisation() {
         );
     }
 }
+
+/// The passive car over the paper bump integrated independently of the model: the plant's
+/// own equations ([`HalfCar::derivative`], [`WeightingFilter::comfort_rates`]) with the road
+/// under each wheel taken explicitly from the segment it is on, by RK4 of at most `dt` on
+/// every piece between two breakpoints (of either wheel) or communication points, so no RK4
+/// step straddles a kink. Returns `[mech (8), Wk (8), ∫z̈², ∫a_w²]` at each multiple of `h`.
+fn piecewise_reference(h: f64, steps: usize, dt: f64) -> Vec<[f64; 18]> {
+    use crate::model::params::{ControlParams, VehicleParams};
+    let car = HalfCar::new(VehicleParams::default());
+    let wk = WeightingFilter::wk();
+    let road = Road::paper_bump();
+    let speed = 40.0 / 3.6;
+    let start = ControlParams::default().start_position;
+    let wheelbase = car.params.wheelbase();
+    let mut cuts: Vec<f64> = (1..=steps).map(|k| k as f64 * h).collect();
+    // The model puts a wheel on the segment holding its position + 1 nm (car_model's
+    // SEGMENT_LOOKAHEAD, against round-off at breakpoints): the kinks come 1 nm early.
+    let lookahead = 1e-9;
+    for (&d, &c) in road.distances().iter().zip(road.slope_changes()) {
+        if c != 0.0 {
+            cuts.push((d - lookahead - start) / speed);
+            cuts.push((d - lookahead + wheelbase - start) / speed);
+        }
+    }
+    let t_end = steps as f64 * h;
+    cuts.retain(|&t| t > 0.0 && t <= t_end);
+    cuts.sort_by(f64::total_cmp);
+    let rate = |y: &[f64; 18], t: f64, mid: f64| -> [f64; 18] {
+        let mut inputs = RoadInput::default();
+        for (i, offset) in [0.0, wheelbase].into_iter().enumerate() {
+            // The segment the wheel is on over the whole piece (found at its middle, 1 nm
+            // ahead as the model looks), its line evaluated where the wheel is.
+            let ahead = start - offset + speed * mid + lookahead;
+            let (y_ahead, slope) = road.height_and_slope(ahead);
+            inputs.height[i] = y_ahead + slope * (speed * (t - mid) - lookahead);
+            inputs.rate[i] = slope * speed;
+        }
+        let mech = MechState::from_fn(|i, _| y[i]);
+        let d = car.derivative(&mech, &Forces::zeros(), &inputs, 0.0);
+        let mut comfort = [0.0; crate::model::comfort::COMFORT_STATES];
+        let x: [f64; crate::model::comfort::COMFORT_STATES] =
+            std::array::from_fn(|i| if i < WK_STATES { y[8 + i] } else { 0.0 });
+        wk.comfort_rates(&x, d[RATE], &mut comfort);
+        let mut dy = [0.0; 18];
+        dy[..8].copy_from_slice(d.as_slice());
+        dy[8..16].copy_from_slice(&comfort[..WK_STATES]);
+        dy[16] = d[RATE] * d[RATE];
+        dy[17] = comfort[WK_STATES];
+        dy
+    };
+    let mut y = [0.0; 18];
+    let mut t = 0.0;
+    let mut out = Vec::new();
+    let mut next_sample = 1;
+    for &cut in &cuts {
+        let length = cut - t;
+        if length <= 0.0 {
+            continue;
+        }
+        let mid = 0.5 * (t + cut);
+        let n = solver::substeps(length, dt);
+        let s = length / n as f64;
+        for k in 0..n {
+            let tk = t + k as f64 * s;
+            let add = |y: &[f64; 18], d: &[f64; 18], f: f64| -> [f64; 18] {
+                std::array::from_fn(|i| y[i] + f * d[i])
+            };
+            let k1 = rate(&y, tk, mid);
+            let k2 = rate(&add(&y, &k1, 0.5 * s), tk + 0.5 * s, mid);
+            let k3 = rate(&add(&y, &k2, 0.5 * s), tk + 0.5 * s, mid);
+            let k4 = rate(&add(&y, &k3, s), tk + s, mid);
+            y = std::array::from_fn(|i| y[i] + s / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]));
+        }
+        t = cut;
+        if (cut - next_sample as f64 * h).abs() < 1e-12 {
+            out.push(y);
+            next_sample += 1;
+        }
+    }
+    out
+}
+
+#[test]
+fn passive_steps_across_the_bump_are_exact_pieces() {
+    let (h, steps) = (1e-3, 400);
+    let mut m = model(DamperMode::Passive, Road::paper_bump(), &[]);
+    let reference = piecewise_reference(h, steps, 1e-5);
+    assert_eq!(reference.len(), steps);
+    let mut peak = [0.0f64; 18];
+    for r in &reference {
+        for (p, v) in peak.iter_mut().zip(r) {
+            *p = p.max(v.abs());
+        }
+    }
+    let mut worst = [0.0f64; 18];
+    for r in &reference {
+        m.do_step(h).unwrap();
+        let x = states(&m);
+        let got: [f64; 18] = std::array::from_fn(|i| match i {
+            0..8 => x[i],
+            8..16 => x[10 + i - 8],
+            16 => x[9],
+            _ => x[18],
+        });
+        for i in 0..18 {
+            worst[i] = worst[i].max((got[i] - r[i]).abs() / peak[i].max(1e-300));
+        }
+    }
+    eprintln!(
+        "exact {} of {steps} steps, {} discretisations; worst deviation / peak: {:?}",
+        m.exact_steps(),
+        m.discretisations_built(),
+        worst.map(|w| format!("{w:.1e}"))
+    );
+    // Both wheels cross all 600 breakpoints of the bump within the 0.4 s: every step exact.
+    assert_eq!(m.exact_steps(), steps as u64);
+    // RK4 at 1e-5 s on the car's modes (|λ| ≤ 70 1/s) errs by ≈ t·|λ|⁵·dt⁴/120 ≈ 1e-13 of a
+    // state, and Wk's fast poles are barely excited by the smooth z̈ (measured: 3.4e-12 at
+    // worst, on the body heave). 1e-10 leaves room; RK4 substeps of 1e-4 s across the kinks
+    // (the fallback this replaces) err by ≈ 1e-9.
+    for (i, w) in worst.iter().enumerate() {
+        assert!(*w <= 1e-10, "state {i}: {w:e} of its peak");
+    }
+}
