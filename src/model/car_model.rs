@@ -127,6 +127,9 @@ struct Plant {
     external: RoadInput,
     /// First and last non-smooth road distance (m), for the event indicators.
     rough: Option<(f64, f64)>,
+    /// The road segments the wheels [front, rear] were last found on (a cache for
+    /// [`road_ahead_near`], checked at every use).
+    road_hints: [usize; 2],
     controller: Option<PreviewController>,
     /// Speed (m/s) the controller's preview kernel was last prepared for; NaN = not prepared.
     preview_speed: f64,
@@ -163,6 +166,7 @@ impl Plant {
             profile: RoadProfile::Table,
             external: ExternalRoad::default().at(0.0),
             rough: None,
+            road_hints: [0; 2],
             controller: None,
             preview_speed: f64::NAN,
             static_loads: vehicle.static_tire_loads(),
@@ -300,7 +304,7 @@ impl Plant {
         let wk: [f64; WK_STATES] = std::array::from_fn(|i| x[COMFORT + i]);
         let mut road = RoadInput::default();
         for (i, p) in [front, front - wheelbase].into_iter().enumerate() {
-            let (y, slope) = road_ahead(&self.road, p);
+            let (y, slope) = road_ahead_near(&self.road, p, &mut self.road_hints[i]);
             road.height[i] = y;
             road.rate[i] = speed * slope;
         }
@@ -427,7 +431,8 @@ impl Plant {
             for (i, p) in wheels.into_iter().enumerate() {
                 // The segment is the one under the wheel mid-piece: at the piece's start the
                 // wheel sits on a breakpoint, where round-off would pick a side.
-                let (y, slope) = road_ahead(&self.road, p + speed * 0.5 * (start + end));
+                let middle = p + speed * 0.5 * (start + end);
+                let (y, slope) = road_ahead_near(&self.road, middle, &mut self.road_hints[i]);
                 road.height[i] = y - slope * speed * 0.5 * (end - start);
                 road.rate[i] = speed * slope;
             }
@@ -643,6 +648,21 @@ fn write_corners(
     }
 }
 
+/// [`road_ahead`] from the segment `hint` on, which it updates.
+fn road_ahead_near(road: &Road, x: f64, hint: &mut usize) -> (f64, f64) {
+    match road.segment_index_near(x + SEGMENT_LOOKAHEAD, *hint) {
+        Some(k) => {
+            *hint = k;
+            let (d, h, s) = (road.distances(), road.heights(), road.slopes());
+            match (d.get(k), h.get(k), s.get(k)) {
+                (Some(&dk), Some(&hk), Some(&sk)) => (hk + sk * (x - dk), sk),
+                _ => road.height_and_slope(x),
+            }
+        }
+        None => road.height_and_slope(x),
+    }
+}
+
 /// The full state after an exact step from `x` that travelled `travel` m.
 fn exact_result(x: &[f64; N_STATES], e: &stepper::ExactStep, travel: f64) -> [f64; N_STATES] {
     let mut out = *x;
@@ -678,16 +698,7 @@ const SEGMENT_LOOKAHEAD: f64 = 1e-9;
 /// Height y(x) (m) and slope y′ (m/m) at x (m) on the segment that holds x + SEGMENT_LOOKAHEAD,
 /// so a wheel on (or a hair before) a breakpoint sees the road it is driving onto.
 fn road_ahead(road: &Road, x: f64) -> (f64, f64) {
-    match road.segment_index(x + SEGMENT_LOOKAHEAD) {
-        Some(k) => {
-            let (d, h, s) = (road.distances(), road.heights(), road.slopes());
-            match (d.get(k), h.get(k), s.get(k)) {
-                (Some(&dk), Some(&hk), Some(&sk)) => (hk + sk * (x - dk), sk),
-                _ => road.height_and_slope(x),
-            }
-        }
-        None => road.height_and_slope(x),
-    }
+    road_ahead_near(road, x, &mut 0)
 }
 
 /// The plant over one communication step, with the inputs interpolated linearly in time.

@@ -229,6 +229,21 @@ impl Road {
         Some(self.distance.partition_point(|&d| d <= x) - 1)
     }
 
+    /// [`Road::segment_index`], first trying the segment `hint` and the one after it (a wheel
+    /// moves on by less than a segment in most steps), so most lookups skip the search.
+    pub fn segment_index_near(&self, x: f64, hint: usize) -> Option<usize> {
+        let d = &self.distance;
+        for k in [hint, hint + 1] {
+            if let (Some(&a), Some(&b)) = (d.get(k), d.get(k + 1))
+                && a <= x
+                && x < b
+            {
+                return Some(k);
+            }
+        }
+        self.segment_index(x)
+    }
+
     /// Height y(x) (m) and slope y′(x) (m/m) at distance x (m). At a breakpoint the slope is
     /// the one of the segment that starts there; outside the table the end heights hold with
     /// slope 0.

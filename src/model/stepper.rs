@@ -167,11 +167,11 @@ fn combine_portable<const R: usize>(columns: &Fused, z: &[f64; AUGMENTED]) -> [f
 pub const NEGLIGIBLE: f64 = 1e-30;
 
 /// Sets to exactly 0 every `x[i]` with |x[i]| < NEGLIGIBLE·nominal[i] (see [`NEGLIGIBLE`]).
+#[inline]
 pub fn flush_negligible<const N: usize>(x: &mut [f64; N], nominal: &[f64; N]) {
     for (v, n) in x.iter_mut().zip(nominal) {
-        if v.abs() < NEGLIGIBLE * n {
-            *v = 0.0;
-        }
+        // A select, not a branch: the loop vectorises.
+        *v = if v.abs() < NEGLIGIBLE * n { 0.0 } else { *v };
     }
 }
 
@@ -322,6 +322,8 @@ pub struct ExactStepper {
     built: u64,
     /// Whether the CPU has AVX2 and FMA, asked once per instance (see [`combine_fma`]).
     fma: bool,
+    /// The slot the last prepared step used.
+    last: usize,
     /// The length (s) of the last piece between two breakpoints that found no cached
     /// discretisation: a second piece of that length gets one (a uniformly spaced table
     /// repeats it), a table of ever-different spacings stays on Taylor series.
@@ -507,6 +509,7 @@ impl Default for ExactStepper {
             taken: 0,
             built: 0,
             fma: has_fma(),
+            last: 0,
             wanted: f64::NAN,
         }
     }
@@ -530,6 +533,14 @@ impl ExactStepper {
         self.slots
             .iter()
             .position(|d| d.key.is_some_and(|k| same_key(k, key)))
+    }
+
+    /// The slot of a step of `h` s at `speed` under `law` if it is the one the last step
+    /// used: no sub-interval count to work out (the same h has the same count).
+    fn last_used(&self, law: LinearLaw, h: f64, speed: f64) -> Option<usize> {
+        let k = self.slots.get(self.last)?.key?;
+        (k.1 == speed && k.3 == law.tag() && (k.0 - h).abs() <= SAME_STEP * k.0)
+            .then_some(self.last)
     }
 
     /// Whether steps use the AVX2/FMA kernel; tests switch it off to compare both paths.
@@ -564,15 +575,31 @@ impl ExactStepper {
         h: f64,
         speed: f64,
     ) -> usize {
-        let key = key(law, h, speed);
-        if let Some(i) = self.cached(key) {
+        if let Some(i) = self.last_used(law, h, speed) {
             return i;
         }
+        let key = key(law, h, speed);
+        if let Some(i) = self.cached(key) {
+            self.last = i;
+            return i;
+        }
+        self.last = self.next;
         let slot = self.next;
         self.next = (slot + 1) % SLOTS;
         self.built += 1;
-        let d = &mut self.slots[slot];
-        let sub = h / key.2 as f64;
+        self.slots[slot].build(car, wk, law, key);
+        slot
+    }
+}
+
+impl Discretisation {
+    /// Fills this slot for `key` under `law`. Out of line and cold: its 40 kB of matrices
+    /// would otherwise make every cached lookup probe that much stack.
+    #[cold]
+    #[inline(never)]
+    fn build(&mut self, car: &HalfCar, wk: &WeightingFilter, law: LinearLaw, key: Key) {
+        let d = self;
+        let sub = key.0 / key.2 as f64;
         let (f, heave, weighted, check) = generator(car, wk, law);
         let full = (f * sub).exp();
         d.sub = sub;
@@ -631,9 +658,10 @@ impl ExactStepper {
             SMatrix::zeros()
         };
         d.key = Some(key);
-        slot
     }
+}
 
+impl ExactStepper {
     /// One exact step of `h` s at constant `speed` under `law` from mechanical state `mech`
     /// and Wk state `wk_state`, with road heights and rates `road` constant-rate over the whole
     /// step (no breakpoint crossed), the pitch moment `moment[0]` + `moment[1]`·t and a
