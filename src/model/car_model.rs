@@ -292,9 +292,7 @@ impl Plant {
         moment: [f64; 2],
         speed_rate: f64,
     ) -> Option<[f64; N_STATES]> {
-        // Road heights from the host's inputs are not a table the step can split at its kinks:
-        // those runs stay on RK4 (issue 8 item 1 covers the table roads).
-        if speed_rate != 0.0 || self.profile == RoadProfile::Inputs {
+        if speed_rate != 0.0 {
             return None;
         }
         let front = self.control.start_position + x[DISTANCE];
@@ -302,6 +300,30 @@ impl Plant {
         let travel = speed * h;
         let mech: [f64; 8] = std::array::from_fn(|i| x[i]);
         let wk: [f64; WK_STATES] = std::array::from_fn(|i| x[COMFORT + i]);
+        if self.profile == RoadProfile::Inputs {
+            // The host's heights are affine over the step (their input derivatives, or held):
+            // one exact step, under the LQR feedback without feed-forward where there is one.
+            let (law, limit) = match (self.mode, self.controller.as_ref()) {
+                (DamperMode::Passive, _) => (LinearLaw::Passive, f64::INFINITY),
+                (DamperMode::SelfTuning, Some(c)) => (
+                    LinearLaw::Feedback(c.gain()),
+                    self.control.actuator_force_limit,
+                ),
+                (DamperMode::SemiActive, Some(c)) => {
+                    let damping = [self.control.damping_min, self.control.damping_max];
+                    let law =
+                        LinearLaw::SemiActive(c.gain(), damping, [stepper::Region::Demand; 2]);
+                    (law, self.control.actuator_force_limit)
+                }
+                _ => return None,
+            };
+            // do_step has put the inputs at the step's start here.
+            let road = self.external;
+            let e = self.exact.step(
+                &self.car, &self.wk, law, h, speed, &mech, &wk, &road, moment, [0.0; 2], limit,
+            )?;
+            return Some(exact_result(x, &e, travel));
+        }
         let mut road = RoadInput::default();
         for (i, p) in [front, front - wheelbase].into_iter().enumerate() {
             let (y, slope) = road_ahead_near(&self.road, p, &mut self.road_hints[i]);
@@ -1122,6 +1144,7 @@ impl Model for HalfCarModel {
         if dv == 0.0 {
             self.plant.ensure_preview(v0);
         }
+        self.plant.external = self.external.at(0.0);
         let mut x = match self.plant.exact_step(&x0, h, v0, [m0, dm], dv) {
             Some(x) => x,
             None => {

@@ -93,15 +93,14 @@ fn passive_on_input_heights_equals_the_table() {
             largest = largest.max(a[i].abs());
         }
     }
-    // The table model takes exact steps (matrix exponential) wherever no wheel crosses a
-    // breakpoint, the rig RK4 substeps of 0.1 ms on every step (input roads are not split at
-    // their kinks): the two differ by RK4's error, (h·|λ|)^5/5! ≈ 1e-10 per substep on the
-    // fastest wheel mode, not by rounding (measured 4.2e-11 of the largest state). 1e-9 of the
-    // largest state bounds that and stays far below any physical difference (a 1 mm road
-    // change moves the states by 1e-4 of theirs).
+    // Both take exact steps on the same affine road per step (the breakpoints fall on step
+    // ends, see SPEED; the rig's heights are its input derivatives' lines).
+    // So they agree to rounding (measured 1.3e-13 of the largest state); 1e-12 bounds it,
+    // where RK4 on either side would differ by ≈ 4e-11.
+    eprintln!("rig vs table: {:e} of the largest state", worst / largest);
     assert!(largest > 1e-3, "the road must move the car: {largest}");
     assert!(
-        worst <= 1e-9 * largest,
+        worst <= 1e-12 * largest,
         "largest state difference {worst:e} (states up to {largest:e})"
     );
 }
