@@ -260,17 +260,23 @@ impl Plant {
     /// [`Plant::ensure_preview`] for a front wheel within `fronts` (m) until the next
     /// preparation: the block sums are skipped when no preview window can use them there.
     fn ensure_preview_along(&mut self, speed: f64, fronts: (f64, f64)) {
+        self.ensure_preview_between((speed, speed), fronts);
+    }
+
+    /// [`Plant::ensure_preview_along`] for every speed between `speeds.0` and `speeds.1`
+    /// (m/s): the evaluations that follow may take any of them (a speed ramp's substep).
+    fn ensure_preview_between(&mut self, speeds: (f64, f64), fronts: (f64, f64)) {
         if self.mode == DamperMode::Passive {
             return;
         }
         if let Some(c) = self.controller.as_mut() {
-            c.set_preview_along(
-                &self.road,
-                speed,
-                self.control.preview_distance,
-                self.car.params.wheelbase(),
-                fronts,
-            );
+            let (road, wheelbase) = (&self.road, self.car.params.wheelbase());
+            let preview = self.control.preview_distance;
+            if speeds.0 == speeds.1 {
+                c.set_preview_along(road, speeds.0, preview, wheelbase, fronts);
+            } else {
+                c.set_preview_between(road, speeds, preview, wheelbase, fronts);
+            }
         }
         // The preparation may be partial: the next ensure_preview must look again.
         self.preview_speed = f64::NAN;
@@ -429,7 +435,7 @@ impl Plant {
             Some(c) => {
                 let xr = plant.car.relative_state(&mech, &road);
                 let demand = if plant.profile.previews() {
-                    c.demand(&xr, &plant.road, front)
+                    c.demand(&xr, &plant.road, front, speed)
                 } else {
                     // Nothing ahead to preview: the LQR feedback alone.
                     let fb = -(c.gain() * xr);
@@ -592,17 +598,19 @@ impl StepSystem<'_> {
 
 impl solver::System<N_STATES> for StepSystem<'_> {
     fn begin_substep(&mut self, t: f64, h: f64, x: &[f64; N_STATES]) {
-        // While the speed ramps, the preview kernel follows it once per substep, at the
-        // substep's mid-speed: the road's block sums (one kernel lookup per breakpoint) are
-        // too costly per RK4 stage, and the controller's speed is then at most half a substep
-        // old. They are redone only while a preview window can reach a slope change from the
-        // positions the front wheel takes in this substep (at most h·max V ahead; V is linear
-        // in t). The plant itself (ds/dt, żr = V·y′) always sees the exact V(t).
+        // While the speed ramps, the preview is prepared for the substep's range of speeds:
+        // the road's block sums (one kernel lookup per breakpoint) are built for a speed near
+        // them and each evaluation carries them to its exact V(t) (see
+        // `PreviewController::set_preview_between`), so they are rebuilt only every few
+        // milliseconds of a ramp. They are built only while a preview window can reach a
+        // slope change from the positions the front wheel takes in this substep (at most
+        // h·max V ahead; V is linear in t).
         if self.rates[0] != 0.0 {
-            let [v, _] = self.inputs_at(t + 0.5 * h);
-            let reach = h * self.inputs_at(t)[0].max(self.inputs_at(t + h)[0]);
+            let (v0, v1) = (self.inputs_at(t)[0], self.inputs_at(t + h)[0]);
+            let reach = h * v0.max(v1);
             let front = self.plant.control.start_position + x[DISTANCE];
-            self.plant.ensure_preview_along(v, (front, front + reach));
+            self.plant
+                .ensure_preview_between((v0, v1), (front, front + reach));
         }
     }
 

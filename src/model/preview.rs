@@ -83,6 +83,12 @@ struct BlockSums {
     nonzero: Vec<u32>,
     // Per breakpoint: Σ over its block up to it of −c_j·e^{A_clᵀ(d_j − d_anchor)/V}·P·E (8×2).
     prefix: Vec<[f64; 16]>,
+    // The same sums with the terms times δ_j and δ_j²/2 (δ_j = d_j − d_anchor, m): the first
+    // two Taylor coefficients in 1/V, which let the sums follow a speed near V (see
+    // `set_preview_between`).
+    moments: Vec<[f64; 32]>,
+    // M_a·P·E[:,ch] (Kint_ch(0) per unit speed), m·s.
+    start_per_speed: [[f64; 2]; 2],
     // First and last breakpoint with a slope change, m, and the slopes before and after them:
     // a window wholly outside that span sees one straight road.
     rough: (f64, f64),
@@ -131,6 +137,13 @@ const MAX_ROW_NODES: usize = 16385;
 /// Block span in fastest closed-loop time constants: carrying a block's sum back to a window
 /// start inside the block multiplies its rounding by at most e^2.
 const BLOCK_TIME_CONSTANTS: f64 = 2.0;
+/// Largest relative deviation of 1/V from the speed the block sums were built for at which
+/// [`PreviewController::feedforward_at`] follows V by their Taylor expansion to second order.
+/// Over a block (|A_cl·δ/V| ≤ BLOCK_TIME_CONSTANTS = 2 in the fastest mode) the first term left
+/// out is (2·1e-3)³/6 ≈ 1.3e-9 of a block's sum, e² ≈ 7.4 times that after carrying it back to
+/// the window start: 1e-8 of the feed-forward at worst, against the 1e-5 that preparing the
+/// kernel at a substep's mid-speed costs (half a 0.1 ms substep of a 1 m/s² ramp at 8 m/s).
+const SPEED_BAND: f64 = 1e-3;
 /// The row table reaches this many times the longest preview time asked for, so a speed
 /// that drops by a third needs no new table.
 const ROW_HEADROOM: f64 = 1.5;
@@ -304,18 +317,56 @@ impl PreviewController {
         wheelbase: f64,
         fronts: (f64, f64),
     ) {
+        let geometry = (preview_distance, wheelbase, fronts);
+        if !self.blocks.serve(road, geometry, |v| v == speed) {
+            self.build_blocks(road, speed, geometry);
+        }
+    }
+
+    /// [`set_preview_along`](Self::set_preview_along) for every speed V between `speeds.0` and
+    /// `speeds.1` (m/s) at once: the block sums are built for a speed near them and followed
+    /// to V by their Taylor expansion in 1/V ([`feedforward_at`](Self::feedforward_at)), so a
+    /// speed ramp rebuilds them only when 1/V leaves the band of ±[`SPEED_BAND`] around the
+    /// built one (each 16 ms on a 1 m/s² ramp at 8 m/s), not at every substep. Where the
+    /// speeds are unusable for the row table (a standstill, a crawl) or span more than the
+    /// band, the preview is prepared at their mid-speed, as for one speed.
+    pub fn set_preview_between(
+        &mut self,
+        road: &Road,
+        speeds: (f64, f64),
+        preview_distance: f64,
+        wheelbase: f64,
+        fronts: (f64, f64),
+    ) {
+        let geometry = (preview_distance, wheelbase, fronts);
+        let (first, last) = (1.0 / speeds.0, 1.0 / speeds.1);
+        let within =
+            |v: f64| (first * v - 1.0).abs() <= SPEED_BAND && (last * v - 1.0).abs() <= SPEED_BAND;
+        if self.blocks.serve(road, geometry, within) {
+            return;
+        }
+        let followable = speeds.0.min(speeds.1) > MIN_PREVIEW_SPEED
+            && speeds.0.max(speeds.1).is_finite()
+            && (last - first).abs() <= SPEED_BAND * first;
+        let speed = if followable {
+            // 1/V of the build 0.9 of the band ahead of the first speed in the ramp's
+            // direction, so the ramp stays within it as long as it can.
+            1.0 / (first * (1.0 + 0.9 * SPEED_BAND * (last - first).signum()))
+        } else {
+            0.5 * (speeds.0 + speeds.1)
+        };
+        self.build_blocks(road, speed, geometry);
+    }
+
+    /// Builds the block sums of `road` at `speed` (m/s) for `geometry` (preview distance and
+    /// wheelbase, m, and the range of front-wheel positions, m), or falls back to the kernel
+    /// table where the row table cannot serve that speed.
+    fn build_blocks(&mut self, road: &Road, speed: f64, geometry: (f64, f64, (f64, f64))) {
+        let (preview_distance, wheelbase, _) = geometry;
         let key = (speed, preview_distance, wheelbase);
         let d = road.distances();
         let n = d.len();
         let road_key = (n, d[0], d[n - 1]);
-        let b = &self.blocks;
-        // Every window over `fronts` lies in [fronts.0 − wheelbase, fronts.1 + preview].
-        let needed = |b: &BlockSums| {
-            fronts.1 + preview_distance.max(0.0) > b.rough.0 && fronts.0 - wheelbase < b.rough.1
-        };
-        if b.key == Some((key, road_key)) && (b.prefix_valid || !needed(b)) {
-            return;
-        }
         self.blocks.key = None;
         let usable = speed.is_finite()
             && speed > MIN_PREVIEW_SPEED
@@ -335,6 +386,7 @@ impl PreviewController {
         let Some(rows) = self.rows.clone() else {
             return;
         };
+        let pe_all = self.road_costate.as_slice();
         let b = &mut self.blocks;
         b.speed = speed;
         b.inv_speed = 1.0 / speed;
@@ -360,20 +412,13 @@ impl PreviewController {
         for (ch, &lp) in window.iter().enumerate() {
             // Kint_ch(ξ) = V·rows(ξ/V)·P·E[:,ch]; at ξ = 0 it is V·M_a·P·E[:,ch] exactly.
             let pe = self.road_costate.column(ch);
-            let at = |tau: f64| {
-                let (r, _) = rows.lookup::<false>(tau);
-                let mut k = [0.0; 2];
-                for (j, &p) in pe.iter().enumerate() {
-                    k[0] += r[2 * j] * p;
-                    k[1] += r[2 * j + 1] * p;
-                }
-                k.map(|v| v * speed)
-            };
-            let k0 = self.antiderivative_map * pe * speed;
+            let unit = self.antiderivative_map * pe;
+            let k0 = unit * speed;
+            b.start_per_speed[ch] = [unit[0], unit[1]];
             b.window_start[ch] = [k0[0], k0[1]];
-            b.window_end[ch] = at(lp / speed);
+            b.window_end[ch] = rows.kint(lp / speed, &pe_all[8 * ch..8 * ch + 8], speed);
         }
-        b.prefix_valid = needed(b);
+        b.prefix_valid = b.windows_meet_slope_changes(geometry);
         if !b.prefix_valid {
             b.key = Some((key, road_key));
             return;
@@ -385,22 +430,30 @@ impl PreviewController {
             v.clear();
         }
         b.prefix.clear();
-        let (mut first, mut count, mut sum) = (0usize, 0u32, [0.0; 16]);
+        b.moments.clear();
+        let (mut first, mut count, mut sum, mut moments) = (0usize, 0u32, [0.0; 16], [0.0; 32]);
         for j in 0..n {
             if j == 0 || d[j] - d[first] > span {
                 first = j;
                 sum = [0.0; 16];
+                moments = [0.0; 32];
             }
             if change[j] != 0.0 {
                 count += 1;
-                let (q, _) = rows.costate_lookup((d[j] - d[first]) * b.inv_speed);
-                for (s, qv) in sum.iter_mut().zip(q) {
-                    *s -= change[j] * qv;
+                let delta = d[j] - d[first];
+                let (q, _) = rows.costate_lookup(delta * b.inv_speed);
+                let (first_order, second_order) = moments.split_at_mut(16);
+                for (k, qv) in q.into_iter().enumerate() {
+                    let term = change[j] * qv;
+                    sum[k] -= term;
+                    first_order[k] -= term * delta;
+                    second_order[k] -= term * (0.5 * delta * delta);
                 }
             }
             b.anchor.push(first as u32);
             b.nonzero.push(count);
             b.prefix.push(sum);
+            b.moments.push(moments);
         }
         // Walk back to give every breakpoint the start of the block after its own.
         b.next.resize(n, n as u32);
@@ -465,7 +518,15 @@ impl PreviewController {
     /// The preview feed-forward force [front, rear] (N) with the front wheel at road distance
     /// `front_position` (m); the rear wheel is one wheelbase behind.
     pub fn feedforward(&self, road: &Road, front_position: f64) -> [f64; 2] {
-        self.window_sums::<false>(road, front_position).0
+        self.window_sums::<false>(road, front_position, None).0
+    }
+
+    /// [`feedforward`](Self::feedforward) at speed `speed` (m/s), which must lie within the
+    /// range last given to [`set_preview_between`](Self::set_preview_between) (or be the speed
+    /// last prepared): the block sums are carried from their build speed to this one.
+    pub fn feedforward_at(&self, road: &Road, front_position: f64, speed: f64) -> [f64; 2] {
+        self.window_sums::<false>(road, front_position, Some(speed))
+            .0
     }
 
     /// The feed-forward force (N) and its derivative with respect to `front_position` (N/m)
@@ -476,19 +537,21 @@ impl PreviewController {
         road: &Road,
         front_position: f64,
     ) -> ([f64; 2], [f64; 2]) {
-        self.window_sums::<true>(road, front_position)
+        self.window_sums::<true>(road, front_position, None)
     }
 
+    /// The feed-forward (and, if GRADIENT, its gradient at the prepared speed) at `speed`
+    /// (m/s; None = the speed prepared). The kernel table knows one speed only.
     fn window_sums<const GRADIENT: bool>(
         &self,
         road: &Road,
         front_position: f64,
+        speed: Option<f64>,
     ) -> ([f64; 2], [f64; 2]) {
-        if let (Some((_, road_key)), Some(rows)) = (self.blocks.key, self.rows.as_deref()) {
-            let d = road.distances();
-            let n = d.len();
-            if road_key == (n, d[0], d[n - 1]) {
-                return self.block_sums::<GRADIENT>(rows, road, front_position);
+        if let (Some((_, key)), Some(rows)) = (self.blocks.key, self.rows.as_deref()) {
+            if key == road_key(road) {
+                let speed = speed.unwrap_or(self.blocks.speed);
+                return self.block_sums::<GRADIENT>(rows, road, front_position, speed);
             }
             debug_assert!(false, "feedforward on another road than set_preview_on's");
         }
@@ -542,18 +605,46 @@ impl PreviewController {
         (u, du)
     }
 
-    /// `window_sums` through the block sums: per channel, Σ over the blocks that meet the
-    /// window of V·rows((d_anchor − lo)/V)·(the block's part of the prefix inside the window).
+    /// `window_sums` through the block sums at `speed` V (m/s): per channel, Σ over the blocks
+    /// that meet the window of V·rows((d_anchor − lo)/V)·(the block's part of the prefix
+    /// inside the window). Away from the build speed V₀ the prefix of a block, Σ −c_j·
+    /// e^{A_clᵀδ_j/V}·P·E, is its Taylor series in η = 1/V − 1/V₀ to second order,
+    /// prefix + η·A_clᵀ·moment₁ + η²·A_clᵀ²·moment₂, and rows·A_clᵀ, rows·A_clᵀ² are the row
+    /// table's τ-derivatives: no new sums, three row values per block instead of one. The
+    /// gradient (GRADIENT) is the build speed's.
     fn block_sums<const GRADIENT: bool>(
         &self,
         rows: &RowTable,
         road: &Road,
         front_position: f64,
+        speed: f64,
     ) -> ([f64; 2], [f64; 2]) {
         let b = &self.blocks;
+        let pe_all = self.road_costate.as_slice();
         let (mut u, mut du) = ([0.0; 2], [0.0; 2]);
         if !front_position.is_finite() {
             return (u, du);
+        }
+        // At the build speed the prepared window ends serve; elsewhere they are looked up.
+        let follow = speed != b.speed;
+        debug_assert!(
+            !GRADIENT || !follow,
+            "the feed-forward gradient is the build speed's"
+        );
+        let inv_speed = if follow { 1.0 / speed } else { b.inv_speed };
+        let eta = inv_speed - b.inv_speed;
+        debug_assert!(
+            !b.prefix_valid || (eta * b.speed).abs() <= 1.01 * SPEED_BAND || !eta.is_finite(),
+            "feed-forward at {speed} m/s from block sums built at {} m/s",
+            b.speed
+        );
+        let (mut window_start, mut window_end) = (b.window_start, b.window_end);
+        if follow {
+            for ch in 0..2 {
+                window_start[ch] = b.start_per_speed[ch].map(|k| k * speed);
+                window_end[ch] =
+                    rows.kint(b.window[ch] * inv_speed, &pe_all[8 * ch..8 * ch + 8], speed);
+            }
         }
         let d = road.distances();
         let slope = road.slopes();
@@ -573,7 +664,7 @@ impl PreviewController {
                     b.straight.1
                 };
                 if s != 0.0 {
-                    let ends = b.window_end[ch].iter().zip(&b.window_start[ch]);
+                    let ends = window_end[ch].iter().zip(&window_start[ch]);
                     for (ui, (k1, k0)) in u.iter_mut().zip(ends) {
                         *ui += s * (k1 - k0);
                     }
@@ -590,7 +681,7 @@ impl PreviewController {
                 let change = road.slope_changes();
                 let pe = self.road_costate.column(ch);
                 for j in (start..end).filter(|&j| change[j] != 0.0) {
-                    let (r, dr) = rows.lookup::<GRADIENT>((d[j] - lo) * b.inv_speed);
+                    let (r, dr) = rows.lookup::<GRADIENT>((d[j] - lo) * inv_speed);
                     for (k, &p) in pe.iter().enumerate() {
                         let c = change[j] * p;
                         acc[0] -= r[2 * k] * c;
@@ -618,13 +709,26 @@ impl PreviewController {
                     } else {
                         sum.copy_from_slice(top);
                     }
-                    let (r, dr) = rows.lookup::<GRADIENT>((d[first] - lo) * b.inv_speed);
-                    for k in 0..8 {
-                        acc[0] += r[2 * k] * sum[k];
-                        acc[1] += r[2 * k + 1] * sum[k];
-                        if GRADIENT {
-                            acc_rate[0] -= dr[2 * k] * sum[k];
-                            acc_rate[1] -= dr[2 * k + 1] * sum[k];
+                    let tau = (d[first] - lo) * inv_speed;
+                    if follow {
+                        let moments = block_part(&b.moments, first, i, stop, ch);
+                        let [r, r1, r2] = rows.taylor_rows(tau);
+                        for k in 0..8 {
+                            let c = [sum[k], eta * moments[k], eta * eta * moments[8 + k]];
+                            for (a, o) in acc.iter_mut().zip([0, 1]) {
+                                let at = 2 * k + o;
+                                *a += r[at] * c[0] + r1[at] * c[1] + r2[at] * c[2];
+                            }
+                        }
+                    } else {
+                        let (r, dr) = rows.lookup::<GRADIENT>(tau);
+                        for k in 0..8 {
+                            acc[0] += r[2 * k] * sum[k];
+                            acc[1] += r[2 * k + 1] * sum[k];
+                            if GRADIENT {
+                                acc_rate[0] -= dr[2 * k] * sum[k];
+                                acc_rate[1] -= dr[2 * k + 1] * sum[k];
+                            }
                         }
                     }
                 }
@@ -632,19 +736,57 @@ impl PreviewController {
             }
             let (s_lo, s_hi) = (slope_before(start), slope_before(end));
             for i in 0..2 {
-                u[i] +=
-                    acc[i] * b.speed + s_hi * b.window_end[ch][i] - s_lo * b.window_start[ch][i];
+                u[i] += acc[i] * speed + s_hi * window_end[ch][i] - s_lo * window_start[ch][i];
                 du[i] += acc_rate[i];
             }
         }
         (u, du)
     }
 
-    /// The unsaturated demand −K·xr + u_ff, N.
-    pub fn demand(&self, xr: &SVector<f64, 8>, road: &Road, front_position: f64) -> [f64; 2] {
+    /// The unsaturated demand −K·xr + u_ff, N, with u_ff at `speed` (m/s) as in
+    /// [`feedforward_at`](Self::feedforward_at).
+    pub fn demand(
+        &self,
+        xr: &SVector<f64, 8>,
+        road: &Road,
+        front_position: f64,
+        speed: f64,
+    ) -> [f64; 2] {
         let fb = -(self.gain * xr);
-        let ff = self.feedforward(road, front_position);
+        let ff = self.feedforward_at(road, front_position, speed);
         [fb[0] + ff[0], fb[1] + ff[1]]
+    }
+}
+
+/// The key that tells `road` apart from other roads cheaply.
+fn road_key(road: &Road) -> RoadKey {
+    let d = road.distances();
+    (d.len(), d[0], d[d.len() - 1])
+}
+
+impl BlockSums {
+    /// Whether these sums serve `road` and `geometry` (preview distance and wheelbase, m, and
+    /// the front-wheel range, m) at a build speed that `speed_ok` accepts.
+    fn serve(
+        &self,
+        road: &Road,
+        geometry: (f64, f64, (f64, f64)),
+        speed_ok: impl Fn(f64) -> bool,
+    ) -> bool {
+        let (preview_distance, wheelbase, _) = geometry;
+        match self.key {
+            Some(((v, p, w), r)) if (p, w, r) == (preview_distance, wheelbase, road_key(road)) => {
+                speed_ok(v) && (self.prefix_valid || !self.windows_meet_slope_changes(geometry))
+            }
+            _ => false,
+        }
+    }
+
+    /// Whether a preview window over the front-wheel range of `geometry` can see a slope
+    /// change: every window lies in [fronts.0 − wheelbase, fronts.1 + preview].
+    fn windows_meet_slope_changes(&self, geometry: (f64, f64, (f64, f64))) -> bool {
+        let (preview_distance, wheelbase, fronts) = geometry;
+        fronts.1 + preview_distance.max(0.0) > self.rough.0 && fronts.0 - wheelbase < self.rough.1
     }
 }
 
@@ -703,6 +845,57 @@ impl RowTable {
         hermite::<RATE>(&self.rows, (tau - self.tau0) * self.inv_step, self.step)
     }
 
+    /// Kint_ch(ξ) = V·rows(τ)·P·E[:,ch] (N·m) at preview time τ = ξ/V (s) and speed V (m/s);
+    /// `road_costate` is P·E[:,ch].
+    fn kint(&self, tau: f64, road_costate: &[f64], speed: f64) -> [f64; 2] {
+        let (r, _) = self.lookup::<false>(tau);
+        let mut k = [0.0; 2];
+        for (j, &p) in road_costate.iter().enumerate() {
+            k[0] += r[2 * j] * p;
+            k[1] += r[2 * j + 1] * p;
+        }
+        k.map(|v| v * speed)
+    }
+
+    /// rows(τ) and its first two τ-derivatives rows·A_clᵀ, rows·A_clᵀ² (each 2×8,
+    /// column-major), from the same cubic Hermite piece; τ is clamped to the table.
+    #[inline]
+    fn taylor_rows(&self, tau: f64) -> [[f64; 16]; 3] {
+        let nodes = &self.rows;
+        let last = nodes.len() - 1;
+        let s = ((tau - self.tau0) * self.inv_step).max(0.0);
+        let (mut out, j) = ([[0.0; 16]; 3], (s as usize).min(last - 1));
+        let t = (s - j as f64).min(1.0);
+        let (n0, n1) = (&nodes[j], &nodes[j + 1]);
+        let (h, inv) = (self.step, self.inv_step);
+        let t2 = t * t;
+        let t3 = t2 * t;
+        let value = [
+            2.0 * t3 - 3.0 * t2 + 1.0,
+            (t3 - 2.0 * t2 + t) * h,
+            -2.0 * t3 + 3.0 * t2,
+            (t3 - t2) * h,
+        ];
+        let first = [
+            (6.0 * t2 - 6.0 * t) * inv,
+            3.0 * t2 - 4.0 * t + 1.0,
+            (6.0 * t - 6.0 * t2) * inv,
+            3.0 * t2 - 2.0 * t,
+        ];
+        let second = [
+            (12.0 * t - 6.0) * inv * inv,
+            (6.0 * t - 4.0) * inv,
+            (6.0 - 12.0 * t) * inv * inv,
+            (6.0 * t - 2.0) * inv,
+        ];
+        for (o, w) in out.iter_mut().zip([value, first, second]) {
+            for k in 0..16 {
+                o[k] = w[0] * n0[k] + w[1] * n0[16 + k] + w[2] * n1[k] + w[3] * n1[16 + k];
+            }
+        }
+        out
+    }
+
     /// e^{A_clᵀτ}·P·E (8×2, column-major) for τ ≥ 0 within the first block span.
     #[inline]
     fn costate_lookup(&self, tau: f64) -> ([f64; 16], [f64; 16]) {
@@ -746,6 +939,23 @@ fn hermite<const RATE: bool>(nodes: &[[f64; 32]], s: f64, step: f64) -> ([f64; 1
         }
     }
     (value, rate)
+}
+
+/// The part in [i, stop) of the block starting at `first` of the moment sums of channel
+/// `ch`: the first-order 8 values, then the second-order 8.
+fn block_part(moments: &[[f64; 32]], first: usize, i: usize, stop: usize, ch: usize) -> [f64; 16] {
+    let mut out = [0.0; 16];
+    for (at, base) in [(0, 8 * ch), (8, 16 + 8 * ch)] {
+        for k in 0..8 {
+            let low = if i > first {
+                moments[i - 1][base + k]
+            } else {
+                0.0
+            };
+            out[at + k] = moments[stop - 1][base + k] - low;
+        }
+    }
+    out
 }
 
 /// Two 16-value slices side by side: a table node's values and derivatives.
@@ -1227,7 +1437,7 @@ mod tests {
             };
             let xr = car.relative_state(x, &ri);
             let u = if preview {
-                c.demand(&xr, road, s)
+                c.demand(&xr, road, s, v)
             } else {
                 let fb = -(c.gain() * xr);
                 [fb[0], fb[1]]
@@ -1389,6 +1599,49 @@ mod tests {
         );
         // As for the kernel table: 1e-9 of the peak; gradients agree as the cubics' slopes do.
         assert!(worst[0] < 1e-9 && worst[1] < 1e-6, "{worst:?}");
+    }
+
+    #[test]
+    fn feedforward_follows_a_ramping_speed_within_the_band() {
+        // Block sums built once for a ramp's range of speeds, then evaluated at speeds across
+        // it, against the per-breakpoint sum with a matrix exponential per kernel value at that
+        // exact speed. SPEED_BAND's bound is 1e-8 of the peak (truncation of the Taylor series
+        // carried back over a block) on top of the 1e-9 of the tables.
+        let (_, _, mut c) = design(VehicleParams::default(), LqrWeights::default());
+        let road = Road::paper_bump();
+        let everywhere = (f64::NEG_INFINITY, f64::INFINITY);
+        let (mut worst, mut unfollowed) = (0.0f64, 0.0f64);
+        for (first, rate) in [(8.0, 1.0), (40.0 / 3.6, -1.0), (25.0, 1.0)] {
+            // A substep's worth of speeds and then the next ones the same build serves.
+            let last = first * (1.0 + rate * 0.8 * SPEED_BAND);
+            c.set_preview_between(&road, (first, first + rate * 1e-5), 1.0, 2.7, everywhere);
+            let built = c.blocks.speed;
+            c.set_preview_between(&road, (first, last), 1.0, 2.7, everywhere);
+            assert_eq!(c.blocks.speed, built, "the ramp stays within one build");
+            assert!(c.blocks.prefix_valid);
+            let mut peak = 0.0f64;
+            for s in 0..3 {
+                let v = first + (last - first) * f64::from(s) / 2.0;
+                for i in 0..8 {
+                    let front = 0.05 + 4.2 * (f64::from(i) + 0.31) / 8.0;
+                    let exact = direct_feedforward(&c, &road, v, front);
+                    let got = c.feedforward_at(&road, front, v);
+                    let stale = c.feedforward(&road, front);
+                    for k in 0..2 {
+                        peak = peak.max(exact[k].abs());
+                        worst = worst.max((got[k] - exact[k]).abs() / peak.max(1.0));
+                        unfollowed = unfollowed.max((stale[k] - exact[k]).abs() / peak.max(1.0));
+                    }
+                }
+            }
+            assert!(peak > 100.0, "the positions must see the bump");
+        }
+        eprintln!(
+            "feed-forward at a ramping speed: error {worst:e} of the peak, {unfollowed:e} at the build speed"
+        );
+        assert!(worst < 1e-8, "{worst:e}");
+        // The test can tell: held at the build speed, u_ff misses by far more.
+        assert!(unfollowed > 100.0 * worst, "{unfollowed:e} vs {worst:e}");
     }
 
     #[test]
