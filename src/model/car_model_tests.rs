@@ -1051,6 +1051,42 @@ fn a_speed_ramp_is_followed_within_the_step() {
 }
 
 #[test]
+fn a_self_tuning_ramp_over_the_bump_matches_constant_speed_tenth_steps() {
+    // Reference: the same car stepped at constant speed in 0.1 ms steps, each at the ramp's
+    // speed at its midpoint (so the distance is exact and the preview is built for that
+    // speed, the per-substep preparation of the old ramp path), against the 1 ms ramp
+    // through input derivatives, whose preview follows V(t) within the step. Both use the
+    // same 0.1 ms RK4 grid over the bump and exact steps elsewhere, so they differ by the
+    // reference's speed error: |V − V_mid| ≤ 12 m/s²·0.05 ms = 6e-4 m/s (7.5e-5 of V), which
+    // moves u_ff by about 5× that (preview test: 9e-3 for 1.7e-3), ≤ 4e-4 of its peak, with
+    // opposite signs in the two halves of each step. The car (|λ| ≤ 100 1/s, |λ|·0.1 ms ≤
+    // 0.01) sees it averaged, ≲ 0.01 of it: 4e-6 of the peak (measured 2.9e-7).
+    let (rate, h_ref, t_end): (f64, f64, f64) = (12.0, 1e-4, 0.5);
+    let a = ramp(DamperMode::SelfTuning, 0.0, 1e-3, t_end);
+    let mut m = HalfCarModel::new(None);
+    m.set_integer(slot::DAMPER_MODE, DamperMode::SelfTuning as i32)
+        .unwrap();
+    m.set_real(slot::VEHICLE_SPEED, 8.0).unwrap();
+    m.exit_initialization_with_road(Road::paper_bump()).unwrap();
+    let mut b = Vec::new();
+    let every = (1e-2 / h_ref).round() as usize;
+    for k in 0..(t_end / h_ref).round() as usize {
+        let v_mid = 8.0 + rate * (k as f64 + 0.5) * h_ref;
+        m.set_real(slot::VEHICLE_SPEED, v_mid).unwrap();
+        m.do_step(h_ref).unwrap();
+        if (k + 1) % every == 0 {
+            b.push(m.state());
+        }
+    }
+    // s = 8·t + 6·t²: both integrate a linear speed exactly.
+    let s_end = [a.last().unwrap()[DISTANCE], b.last().unwrap()[DISTANCE]];
+    assert!(s_end.iter().all(|s| (s - 5.5).abs() < 1e-9), "{s_end:?}");
+    let d = max_relative_difference(&a, &b, 8);
+    eprintln!("self_tuning ramp over the bump: 1 ms vs 0.1 ms constant-speed steps {d:e}");
+    assert!(d < 4e-6, "{d:e}");
+}
+
+#[test]
 #[ignore = "timing, run with --release --ignored --nocapture"]
 fn bench_do_step() {
     for mode in [DamperMode::Passive, DamperMode::SelfTuning] {
