@@ -258,13 +258,9 @@ impl Plant {
     }
 
     /// [`Plant::ensure_preview`] for a front wheel within `fronts` (m) until the next
-    /// preparation: the block sums are skipped when no preview window can use them there.
-    fn ensure_preview_along(&mut self, speed: f64, fronts: (f64, f64)) {
-        self.ensure_preview_between((speed, speed), fronts);
-    }
-
-    /// [`Plant::ensure_preview_along`] for every speed between `speeds.0` and `speeds.1`
-    /// (m/s): the evaluations that follow may take any of them (a speed ramp's substep).
+    /// preparation, and for every speed between `speeds.0` and `speeds.1` (m/s): the block
+    /// sums are skipped when no preview window can use them there, and those built for a
+    /// nearby speed are kept and followed to the speed of each evaluation (a ramp's substep).
     fn ensure_preview_between(&mut self, speeds: (f64, f64), fronts: (f64, f64)) {
         if self.mode == DamperMode::Passive {
             return;
@@ -272,11 +268,7 @@ impl Plant {
         if let Some(c) = self.controller.as_mut() {
             let (road, wheelbase) = (&self.road, self.car.params.wheelbase());
             let preview = self.control.preview_distance;
-            if speeds.0 == speeds.1 {
-                c.set_preview_along(road, speeds.0, preview, wheelbase, fronts);
-            } else {
-                c.set_preview_between(road, speeds, preview, wheelbase, fronts);
-            }
+            c.set_preview_between(road, speeds, preview, wheelbase, fronts);
         }
         // The preparation may be partial: the next ensure_preview must look again.
         self.preview_speed = f64::NAN;
@@ -771,9 +763,10 @@ impl HalfCarModel {
             let x = self.state();
             let [v, m] = self.inputs;
             let elapsed = self.time - self.start_time;
-            // Only this position is evaluated: no block sums unless its windows need them.
+            // Only this position is evaluated: no block sums unless its windows need them, and
+            // those of a ramp's last step serve (followed to v) without a rebuild.
             let front = self.plant.control.start_position + x[DISTANCE];
-            self.plant.ensure_preview_along(v, (front, front));
+            self.plant.ensure_preview_between((v, v), (front, front));
             self.plant.external = self.external.at(0.0);
             self.plant.outputs(&x, elapsed, v, m, &mut self.reals);
             self.outputs_valid = true;

@@ -348,7 +348,9 @@ impl PreviewController {
         let followable = speeds.0.min(speeds.1) > MIN_PREVIEW_SPEED
             && speeds.0.max(speeds.1).is_finite()
             && (last - first).abs() <= SPEED_BAND * first;
-        let speed = if followable {
+        let speed = if speeds.0 == speeds.1 {
+            speeds.0
+        } else if followable {
             // 1/V of the build 0.9 of the band ahead of the first speed in the ramp's
             // direction, so the ramp stays within it as long as it can.
             1.0 / (first * (1.0 + 0.9 * SPEED_BAND * (last - first).signum()))
