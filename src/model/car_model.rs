@@ -354,33 +354,22 @@ impl Plant {
         Some(out)
     }
 
-    /// The exact step of a speed ramp from `speeds[0]` to `speeds[1]` (m/s, linear in time)
-    /// over `h` s, or None unless the road is level (slope 0, no slope change) from the rear
-    /// wheel to the farthest preview point the front wheel reaches in the step. On a level
-    /// road the speed enters neither the road rates (V·y′ = 0) nor the feed-forward (a sum of
-    /// slopes), so the motion relative to the road is that of a car standing on it: the step
-    /// is [`Plant::exact_step`] at speed 0, which keeps one cached discretisation for the
-    /// whole ramp, moved on by the ramp's exact travel (V0 + V1)/2·h.
-    fn level_ramp_step(
-        &mut self,
-        x: &[f64; N_STATES],
-        h: f64,
-        speeds: [f64; 2],
-        moment: [f64; 2],
-    ) -> Option<[f64; N_STATES]> {
+    /// Whether a speed ramp from `speeds[0]` to `speeds[1]` (m/s, linear in time) over `h` s
+    /// from state `x` meets only level road (slope 0, no slope change) from the rear wheel to
+    /// the farthest preview point the front wheel reaches. There the speed enters neither
+    /// the road rates (V·y′ = 0) nor the feed-forward (a sum of slopes), so the motion
+    /// relative to the road is that of a car standing on it: [`Plant::exact_step`] at speed 0,
+    /// which keeps one cached discretisation for the whole ramp, moved on by the ramp's
+    /// travel (V0 + V1)/2·h.
+    fn ramp_is_level(&self, x: &[f64; N_STATES], h: f64, speeds: [f64; 2]) -> bool {
         if self.profile == RoadProfile::Inputs {
-            return None;
+            return false;
         }
         let travel = 0.5 * (speeds[0] + speeds[1]) * h;
         let front = self.control.start_position + x[DISTANCE];
         let behind = front - self.car.params.wheelbase() - SEGMENT_LOOKAHEAD;
         let ahead = front + travel + self.control.preview_distance.max(0.0);
-        if road_ahead(&self.road, behind).1 != 0.0 || self.crosses_breakpoint(behind, ahead) {
-            return None;
-        }
-        let mut out = self.exact_step(x, h, 0.0, moment, 0.0)?;
-        out[DISTANCE] = x[DISTANCE] + travel;
-        Some(out)
+        road_ahead(&self.road, behind).1 == 0.0 && !self.crosses_breakpoint(behind, ahead)
     }
 
     /// Whether a wheel going from `from` to `to` (m) meets a change of road slope on the way,
@@ -989,12 +978,19 @@ impl Model for HalfCarModel {
         if dv == 0.0 {
             self.plant.ensure_preview(v0);
         }
-        let exact = if dv == 0.0 {
-            self.plant.exact_step(&x0, h, v0, [m0, dm], dv)
+        // A ramp on level road: the exact step of a car standing on it, moved on by the ramp.
+        let level_ramp = dv != 0.0 && self.plant.ramp_is_level(&x0, h, [v0, v_end]);
+        let exact = if dv == 0.0 || level_ramp {
+            let speed = if level_ramp { 0.0 } else { v0 };
+            self.plant.exact_step(&x0, h, speed, [m0, dm], 0.0)
         } else {
-            self.plant.level_ramp_step(&x0, h, [v0, v_end], [m0, dm])
+            None
         };
         let mut x = match exact {
+            Some(mut x) if level_ramp => {
+                x[DISTANCE] = x0[DISTANCE] + 0.5 * (v0 + v_end) * h;
+                x
+            }
             Some(x) => x,
             None => {
                 let mut system = StepSystem {

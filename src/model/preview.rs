@@ -87,6 +87,9 @@ struct BlockSums {
     // two Taylor coefficients in 1/V, which let the sums follow a speed near V (see
     // `set_preview_between`).
     moments: Vec<[f64; 32]>,
+    // Whether `moments` were built (only for a range of speeds: they take twice the memory
+    // of `prefix`).
+    followable: bool,
     // M_a·P·E[:,ch] (Kint_ch(0) per unit speed), m·s.
     start_per_speed: [[f64; 2]; 2],
     // First and last breakpoint with a slope change, m, and the slopes before and after them:
@@ -319,7 +322,7 @@ impl PreviewController {
     ) {
         let geometry = (preview_distance, wheelbase, fronts);
         if !self.blocks.serve(road, geometry, |v| v == speed) {
-            self.build_blocks(road, speed, geometry);
+            self.build_blocks(road, speed, geometry, false);
         }
     }
 
@@ -340,30 +343,43 @@ impl PreviewController {
     ) {
         let geometry = (preview_distance, wheelbase, fronts);
         let (first, last) = (1.0 / speeds.0, 1.0 / speeds.1);
-        let within =
-            |v: f64| (first * v - 1.0).abs() <= SPEED_BAND && (last * v - 1.0).abs() <= SPEED_BAND;
+        let followable = self.blocks.followable;
+        let within = |v: f64| {
+            (v == speeds.0 && v == speeds.1)
+                || (followable
+                    && (first * v - 1.0).abs() <= SPEED_BAND
+                    && (last * v - 1.0).abs() <= SPEED_BAND)
+        };
         if self.blocks.serve(road, geometry, within) {
             return;
         }
-        let followable = speeds.0.min(speeds.1) > MIN_PREVIEW_SPEED
+        let narrow = speeds.0.min(speeds.1) > MIN_PREVIEW_SPEED
             && speeds.0.max(speeds.1).is_finite()
             && (last - first).abs() <= SPEED_BAND * first;
         let speed = if speeds.0 == speeds.1 {
             speeds.0
-        } else if followable {
+        } else if narrow {
             // 1/V of the build 0.9 of the band ahead of the first speed in the ramp's
             // direction, so the ramp stays within it as long as it can.
             1.0 / (first * (1.0 + 0.9 * SPEED_BAND * (last - first).signum()))
         } else {
             0.5 * (speeds.0 + speeds.1)
         };
-        self.build_blocks(road, speed, geometry);
+        self.build_blocks(road, speed, geometry, speeds.0 != speeds.1);
     }
 
     /// Builds the block sums of `road` at `speed` (m/s) for `geometry` (preview distance and
     /// wheelbase, m, and the range of front-wheel positions, m), or falls back to the kernel
-    /// table where the row table cannot serve that speed.
-    fn build_blocks(&mut self, road: &Road, speed: f64, geometry: (f64, f64, (f64, f64))) {
+    /// table where the row table cannot serve that speed; with `moments` when they are to be
+    /// followed to other speeds.
+    fn build_blocks(
+        &mut self,
+        road: &Road,
+        speed: f64,
+        geometry: (f64, f64, (f64, f64)),
+        moments: bool,
+    ) {
+        let with_moments = moments;
         let (preview_distance, wheelbase, _) = geometry;
         let key = (speed, preview_distance, wheelbase);
         let d = road.distances();
@@ -392,6 +408,8 @@ impl PreviewController {
         let b = &mut self.blocks;
         b.speed = speed;
         b.inv_speed = 1.0 / speed;
+        // A partial build follows any speed exactly (one row lookup per breakpoint).
+        b.followable = with_moments;
         b.offset = [0.0, wheelbase];
         b.window = window;
         let change = road.slope_changes();
@@ -448,14 +466,18 @@ impl PreviewController {
                 for (k, qv) in q.into_iter().enumerate() {
                     let term = change[j] * qv;
                     sum[k] -= term;
-                    first_order[k] -= term * delta;
-                    second_order[k] -= term * (0.5 * delta * delta);
+                    if with_moments {
+                        first_order[k] -= term * delta;
+                        second_order[k] -= term * (0.5 * delta * delta);
+                    }
                 }
             }
             b.anchor.push(first as u32);
             b.nonzero.push(count);
             b.prefix.push(sum);
-            b.moments.push(moments);
+            if with_moments {
+                b.moments.push(moments);
+            }
         }
         // Walk back to give every breakpoint the start of the block after its own.
         b.next.resize(n, n as u32);
@@ -640,14 +662,17 @@ impl PreviewController {
             "feed-forward at {speed} m/s from block sums built at {} m/s",
             b.speed
         );
-        let (mut window_start, mut window_end) = (b.window_start, b.window_end);
-        if follow {
+        let mut followed = ([[0.0; 2]; 2], [[0.0; 2]; 2]);
+        let (window_start, window_end) = if follow {
             for ch in 0..2 {
-                window_start[ch] = b.start_per_speed[ch].map(|k| k * speed);
-                window_end[ch] =
+                followed.0[ch] = b.start_per_speed[ch].map(|k| k * speed);
+                followed.1[ch] =
                     rows.kint(b.window[ch] * inv_speed, &pe_all[8 * ch..8 * ch + 8], speed);
             }
-        }
+            (&followed.0, &followed.1)
+        } else {
+            (&b.window_start, &b.window_end)
+        };
         let d = road.distances();
         let slope = road.slopes();
         let n = d.len();
@@ -712,7 +737,8 @@ impl PreviewController {
                         sum.copy_from_slice(top);
                     }
                     let tau = (d[first] - lo) * inv_speed;
-                    if follow {
+                    debug_assert!(!follow || b.followable, "block sums without moments");
+                    if follow && b.followable {
                         let moments = block_part(&b.moments, first, i, stop, ch);
                         let [r, r1, r2] = rows.taylor_rows(tau);
                         for k in 0..8 {
