@@ -739,15 +739,12 @@ impl PreviewController {
                     let tau = (d[first] - lo) * inv_speed;
                     debug_assert!(!follow || b.followable, "block sums without moments");
                     if follow && b.followable {
-                        let moments = block_part(&b.moments, first, i, stop, ch);
-                        let [r, r1, r2] = rows.taylor_rows(tau);
-                        for k in 0..8 {
-                            let c = [sum[k], eta * moments[k], eta * eta * moments[8 + k]];
-                            for (a, o) in acc.iter_mut().zip([0, 1]) {
-                                let at = 2 * k + o;
-                                *a += r[at] * c[0] + r1[at] * c[1] + r2[at] * c[2];
-                            }
-                        }
+                        let m = block_part(&b.moments, first, i, stop, ch);
+                        let first_order: [f64; 8] = std::array::from_fn(|k| eta * m[k]);
+                        let second_order: [f64; 8] = std::array::from_fn(|k| eta * eta * m[8 + k]);
+                        let part = rows.taylor_apply(tau, [&sum, &first_order, &second_order]);
+                        acc[0] += part[0];
+                        acc[1] += part[1];
                     } else {
                         let (r, dr) = rows.lookup::<GRADIENT>(tau);
                         for k in 0..8 {
@@ -885,40 +882,49 @@ impl RowTable {
         k.map(|v| v * speed)
     }
 
-    /// rows(τ) and its first two τ-derivatives rows·A_clᵀ, rows·A_clᵀ² (each 2×8,
-    /// column-major), from the same cubic Hermite piece; τ is clamped to the table.
+    /// rows(τ)·c[0] + rows′(τ)·c[1] + rows″(τ)·c[2] (N·s per unit of c, a 2-vector), with
+    /// rows′ = rows·A_clᵀ and rows″ = rows·A_clᵀ² the τ-derivatives of the same cubic Hermite
+    /// piece; τ is clamped to the table. The coefficients are folded into the piece's four
+    /// basis weights first, so each node entry is read once.
     #[inline]
-    fn taylor_rows(&self, tau: f64) -> [[f64; 16]; 3] {
+    fn taylor_apply(&self, tau: f64, c: [&[f64; 8]; 3]) -> [f64; 2] {
         let nodes = &self.rows;
         let last = nodes.len() - 1;
         let s = ((tau - self.tau0) * self.inv_step).max(0.0);
-        let (mut out, j) = ([[0.0; 16]; 3], (s as usize).min(last - 1));
+        let j = (s as usize).min(last - 1);
         let t = (s - j as f64).min(1.0);
-        let (n0, n1) = (&nodes[j], &nodes[j + 1]);
         let (h, inv) = (self.step, self.inv_step);
         let t2 = t * t;
         let t3 = t2 * t;
-        let value = [
-            2.0 * t3 - 3.0 * t2 + 1.0,
-            (t3 - 2.0 * t2 + t) * h,
-            -2.0 * t3 + 3.0 * t2,
-            (t3 - t2) * h,
+        // Weights of [value at j, slope at j, value at j + 1, slope at j + 1] per order.
+        let w = [
+            [
+                2.0 * t3 - 3.0 * t2 + 1.0,
+                (t3 - 2.0 * t2 + t) * h,
+                -2.0 * t3 + 3.0 * t2,
+                (t3 - t2) * h,
+            ],
+            [
+                (6.0 * t2 - 6.0 * t) * inv,
+                3.0 * t2 - 4.0 * t + 1.0,
+                (6.0 * t - 6.0 * t2) * inv,
+                3.0 * t2 - 2.0 * t,
+            ],
+            [
+                (12.0 * t - 6.0) * inv * inv,
+                (6.0 * t - 4.0) * inv,
+                (6.0 - 12.0 * t) * inv * inv,
+                (6.0 * t - 2.0) * inv,
+            ],
         ];
-        let first = [
-            (6.0 * t2 - 6.0 * t) * inv,
-            3.0 * t2 - 4.0 * t + 1.0,
-            (6.0 * t - 6.0 * t2) * inv,
-            3.0 * t2 - 2.0 * t,
-        ];
-        let second = [
-            (12.0 * t - 6.0) * inv * inv,
-            (6.0 * t - 4.0) * inv,
-            (6.0 - 12.0 * t) * inv * inv,
-            (6.0 * t - 2.0) * inv,
-        ];
-        for (o, w) in out.iter_mut().zip([value, first, second]) {
-            for k in 0..16 {
-                o[k] = w[0] * n0[k] + w[1] * n0[16 + k] + w[2] * n1[k] + w[3] * n1[16 + k];
+        let (n0, n1) = (&nodes[j], &nodes[j + 1]);
+        let mut out = [0.0; 2];
+        let triples = c[0].iter().zip(c[1]).zip(c[2]);
+        for (k, ((&c0, &c1), &c2)) in triples.enumerate() {
+            let g: [f64; 4] = std::array::from_fn(|b| w[0][b] * c0 + w[1][b] * c1 + w[2][b] * c2);
+            for (o, acc) in out.iter_mut().enumerate() {
+                let i = 2 * k + o;
+                *acc += n0[i] * g[0] + n0[16 + i] * g[1] + n1[i] * g[2] + n1[16 + i] * g[3];
             }
         }
         out
