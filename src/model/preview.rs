@@ -574,8 +574,18 @@ impl PreviewController {
     ) -> ([f64; 2], [f64; 2]) {
         if let (Some((_, key)), Some(rows)) = (self.blocks.key, self.rows.as_deref()) {
             if key == road_key(road) {
-                let speed = speed.unwrap_or(self.blocks.speed);
-                return self.block_sums::<GRADIENT>(rows, road, front_position, speed);
+                // The build speed's path stays free of the following's work.
+                return match speed {
+                    Some(v) if v != self.blocks.speed => {
+                        self.block_sums::<GRADIENT, true>(rows, road, front_position, v)
+                    }
+                    _ => self.block_sums::<GRADIENT, false>(
+                        rows,
+                        road,
+                        front_position,
+                        self.blocks.speed,
+                    ),
+                };
             }
             debug_assert!(false, "feedforward on another road than set_preview_on's");
         }
@@ -635,8 +645,8 @@ impl PreviewController {
     /// e^{A_clᵀδ_j/V}·P·E, is its Taylor series in η = 1/V − 1/V₀ to second order,
     /// prefix + η·A_clᵀ·moment₁ + η²·A_clᵀ²·moment₂, and rows·A_clᵀ, rows·A_clᵀ² are the row
     /// table's τ-derivatives: no new sums, three row values per block instead of one. The
-    /// gradient (GRADIENT) is the build speed's.
-    fn block_sums<const GRADIENT: bool>(
+    /// gradient (GRADIENT) is the build speed's. FOLLOW: `speed` is not the build speed.
+    fn block_sums<const GRADIENT: bool, const FOLLOW: bool>(
         &self,
         rows: &RowTable,
         road: &Road,
@@ -650,7 +660,7 @@ impl PreviewController {
             return (u, du);
         }
         // At the build speed the prepared window ends serve; elsewhere they are looked up.
-        let follow = speed != b.speed;
+        let follow = FOLLOW;
         debug_assert!(
             !GRADIENT || !follow,
             "the feed-forward gradient is the build speed's"
