@@ -262,19 +262,17 @@ impl Plant {
     }
 
     /// [`Plant::ensure_preview`] for a front wheel within `fronts` (m) until the next
-    /// preparation: the block sums are skipped when no preview window can use them there.
-    fn ensure_preview_along(&mut self, speed: f64, fronts: (f64, f64)) {
+    /// preparation, and for every speed between `speeds.0` and `speeds.1` (m/s): the block
+    /// sums are skipped when no preview window can use them there, and those built for a
+    /// nearby speed are kept and followed to the speed of each evaluation (a ramp's substep).
+    fn ensure_preview_between(&mut self, speeds: (f64, f64), fronts: (f64, f64)) {
         if self.mode == DamperMode::Passive {
             return;
         }
         if let Some(c) = self.controller.as_mut() {
-            c.set_preview_along(
-                &self.road,
-                speed,
-                self.control.preview_distance,
-                self.car.params.wheelbase(),
-                fronts,
-            );
+            let (road, wheelbase) = (&self.road, self.car.params.wheelbase());
+            let preview = self.control.preview_distance;
+            c.set_preview_between(road, speeds, preview, wheelbase, fronts);
         }
         // The preparation may be partial: the next ensure_preview must look again.
         self.preview_speed = f64::NAN;
@@ -511,6 +509,24 @@ impl Plant {
         Some(n)
     }
 
+    /// Whether a speed ramp from `speeds[0]` to `speeds[1]` (m/s, linear in time) over `h` s
+    /// from state `x` meets only level road (slope 0, no slope change) from the rear wheel to
+    /// the farthest preview point the front wheel reaches. There the speed enters neither
+    /// the road rates (V·y′ = 0) nor the feed-forward (a sum of slopes), so the motion
+    /// relative to the road is that of a car standing on it: [`Plant::exact_step`] at speed 0,
+    /// which keeps one cached discretisation for the whole ramp, moved on by the ramp's
+    /// travel (V0 + V1)/2·h.
+    fn ramp_is_level(&self, x: &[f64; N_STATES], h: f64, speeds: [f64; 2]) -> bool {
+        if self.profile == RoadProfile::Inputs {
+            return false;
+        }
+        let travel = 0.5 * (speeds[0] + speeds[1]) * h;
+        let front = self.control.start_position + x[DISTANCE];
+        let behind = front - self.car.params.wheelbase() - SEGMENT_LOOKAHEAD;
+        let ahead = front + travel + self.control.preview_distance.max(0.0);
+        road_ahead(&self.road, behind).1 == 0.0 && !self.crosses_breakpoint(behind, ahead)
+    }
+
     /// Whether a wheel going from `from` to `to` (m) meets a change of road slope on the way,
     /// as [`road_ahead`] sees the road (SEGMENT_LOOKAHEAD ahead of the wheel).
     fn crosses_breakpoint(&self, from: f64, to: f64) -> bool {
@@ -555,7 +571,7 @@ impl Plant {
             Some(c) => {
                 let xr = plant.car.relative_state(&mech, &road);
                 let demand = if plant.profile.previews() {
-                    c.demand(&xr, &plant.road, front)
+                    c.demand(&xr, &plant.road, front, speed)
                 } else {
                     // Nothing ahead to preview: the LQR feedback alone.
                     let fb = -(c.gain() * xr);
@@ -748,17 +764,19 @@ impl StepSystem<'_> {
 
 impl solver::System<N_STATES> for StepSystem<'_> {
     fn begin_substep(&mut self, t: f64, h: f64, x: &[f64; N_STATES]) {
-        // While the speed ramps, the preview kernel follows it once per substep, at the
-        // substep's mid-speed: the road's block sums (one kernel lookup per breakpoint) are
-        // too costly per RK4 stage, and the controller's speed is then at most half a substep
-        // old. They are redone only while a preview window can reach a slope change from the
-        // positions the front wheel takes in this substep (at most h·max V ahead; V is linear
-        // in t). The plant itself (ds/dt, żr = V·y′) always sees the exact V(t).
+        // While the speed ramps, the preview is prepared for the substep's range of speeds:
+        // the road's block sums (one kernel lookup per breakpoint) are built for a speed near
+        // them and each evaluation carries them to its exact V(t) (see
+        // `PreviewController::set_preview_between`), so they are rebuilt only every few
+        // milliseconds of a ramp. They are built only while a preview window can reach a
+        // slope change from the positions the front wheel takes in this substep (at most
+        // h·max V ahead; V is linear in t).
         if self.rates[0] != 0.0 {
-            let [v, _] = self.inputs_at(t + 0.5 * h);
-            let reach = h * self.inputs_at(t)[0].max(self.inputs_at(t + h)[0]);
+            let (v0, v1) = (self.inputs_at(t)[0], self.inputs_at(t + h)[0]);
+            let reach = h * v0.max(v1);
             let front = self.plant.control.start_position + x[DISTANCE];
-            self.plant.ensure_preview_along(v, (front, front + reach));
+            self.plant
+                .ensure_preview_between((v0, v1), (front, front + reach));
         }
     }
 
@@ -919,9 +937,10 @@ impl HalfCarModel {
             let x = self.state();
             let [v, m] = self.inputs;
             let elapsed = self.time - self.start_time;
-            // Only this position is evaluated: no block sums unless its windows need them.
+            // Only this position is evaluated: no block sums unless its windows need them, and
+            // those of a ramp's last step serve (followed to v) without a rebuild.
             let front = self.plant.control.start_position + x[DISTANCE];
-            self.plant.ensure_preview_along(v, (front, front));
+            self.plant.ensure_preview_between((v, v), (front, front));
             self.plant.external = self.external.at(0.0);
             self.plant.outputs(&x, elapsed, v, m, &mut self.reals);
             self.outputs_valid = true;
@@ -1145,7 +1164,19 @@ impl Model for HalfCarModel {
             self.plant.ensure_preview(v0);
         }
         self.plant.external = self.external.at(0.0);
-        let mut x = match self.plant.exact_step(&x0, h, v0, [m0, dm], dv) {
+        // A ramp on level road: the exact step of a car standing on it, moved on by the ramp.
+        let level_ramp = dv != 0.0 && self.plant.ramp_is_level(&x0, h, [v0, v_end]);
+        let exact = if dv == 0.0 || level_ramp {
+            let speed = if level_ramp { 0.0 } else { v0 };
+            self.plant.exact_step(&x0, h, speed, [m0, dm], 0.0)
+        } else {
+            None
+        };
+        let mut x = match exact {
+            Some(mut x) if level_ramp => {
+                x[DISTANCE] = x0[DISTANCE] + 0.5 * (v0 + v_end) * h;
+                x
+            }
             Some(x) => x,
             None => {
                 let mut system = StepSystem {
