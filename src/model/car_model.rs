@@ -883,6 +883,11 @@ impl HalfCarModel {
         Ok(())
     }
 
+    /// Whether exact steps may use the AVX2/FMA kernel (tests compare it with the SSE2 one).
+    pub fn set_fma(&mut self, on: bool) {
+        self.plant.exact.set_fma(on);
+    }
+
     /// Exact Co-Simulation steps taken so far (the rest went through the RK4 substeps).
     pub fn exact_steps(&self) -> u64 {
         self.plant.exact.taken()

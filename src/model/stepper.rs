@@ -90,8 +90,9 @@ const DEMAND_AT: usize = WEIGHTED_AT + 5;
 const UNCHECKED: usize = DEMAND_AT;
 
 /// The fused rows, column by column: a sub-interval is then the sum of the columns scaled by
-/// the state's entries, which vectorises and skips the entries that are 0 (the inputs on a
-/// level road, the pitch moment, the feed-forward of a passive car).
+/// the state's entries, which vectorises (the SSE2 path skips the entries that are 0: the
+/// inputs on a level road, the pitch moment, the feed-forward of a passive car; with FMA a
+/// branch per column costs more than the 4-wide work it saves).
 type Fused = [[f64; FUSED]; AUGMENTED];
 
 /// Rows of the Taylor generator ([`Discretisation::generator`]): F, then the z̈ and a_w rows.
@@ -133,10 +134,8 @@ fn combine<const R: usize>(columns: &Fused, z: &[f64; AUGMENTED], fma: bool) -> 
 fn combine_fma<const R: usize>(columns: &Fused, z: &[f64; AUGMENTED]) -> [f64; R] {
     let mut acc = [0.0; R];
     for (column, &zj) in columns.iter().zip(z) {
-        if zj != 0.0 {
-            for (a, &cj) in acc.iter_mut().zip(column) {
-                *a = cj.mul_add(zj, *a);
-            }
+        for (a, &cj) in acc.iter_mut().zip(column) {
+            *a = cj.mul_add(zj, *a);
         }
     }
     acc
@@ -452,20 +451,30 @@ fn generator(
     (f, heave, weighted, check)
 }
 
-/// The rows `c`·e^{Fτ} by the series Σ c·(Fτ)^n/n!, summed until a term is below
+/// The rows `c`·e^{Fτ_i} at every `taus[i]` by one series Σ c·F^n·τ_i^n/n!: the products c·F^n
+/// are shared, each node only scales them. Summed until the term of the longest τ is below
 /// [`TAYLOR_TOLERANCE`] of every entry's largest term (τ ≤ 1 ms: see [`TAYLOR_LONGEST`] for the
 /// digits the growing terms cost, 2 at worst); 60 terms at most, far more than 1 ms needs.
-fn rows_after(
+fn rows_at(
     f: &Transition,
     c: SMatrix<f64, 4, AUGMENTED>,
-    tau: f64,
-) -> SMatrix<f64, 4, AUGMENTED> {
-    let mut sum = c;
+    taus: &[f64; 5],
+) -> [SMatrix<f64, 4, AUGMENTED>; 5] {
+    let longest = taus.iter().fold(0.0, |m: f64, t| m.max(*t));
+    let mut sums = [c; 5];
+    if longest <= 0.0 {
+        return sums;
+    }
+    let ratios = taus.map(|t| t / longest);
+    let mut powers = [1.0; 5];
     let mut term = c;
     let mut largest = c.abs();
     for n in 1..60 {
-        term = term * f * (tau / n as f64);
-        sum += term;
+        term = term * f * (longest / n as f64);
+        for ((sum, power), ratio) in sums.iter_mut().zip(&mut powers).zip(ratios) {
+            *power *= ratio;
+            *sum += term * *power;
+        }
         largest = largest.zip_map(&term, |l, t| l.max(t.abs()));
         if term
             .iter()
@@ -475,7 +484,7 @@ fn rows_after(
             break;
         }
     }
-    sum
+    sums
 }
 
 /// Longest gap between two checked points of a sub-interval, as a fraction of it: its start,
@@ -614,10 +623,20 @@ impl Discretisation {
         let end_demand = check.fixed_rows::<2>(0) * full;
         let switching = matches!(law, LinearLaw::SemiActive(..));
         let mut phis = [Transition::identity(); 7];
-        for (i, &x) in GAUSS_NODES.iter().enumerate() {
-            let tau = 0.5 * sub * (1.0 + x);
-            // The semi-active bending bound needs e^{Fτ} itself; the other laws need only
-            // four rows of it, c·e^{Fτ}, a quarter of the work by their own series.
+        let taus = GAUSS_NODES.map(|x| 0.5 * sub * (1.0 + x));
+        // The semi-active bending bound needs e^{Fτ} itself; the other laws need only four
+        // rows of it, c·e^{Fτ}, by one shared series for all five nodes.
+        let series = if switching {
+            [SMatrix::zeros(); 5]
+        } else {
+            let mut rows = SMatrix::<f64, 4, AUGMENTED>::zeros();
+            rows.set_row(0, &heave.transpose());
+            rows.set_row(1, &weighted.transpose());
+            rows.fixed_rows_mut::<2>(2)
+                .copy_from(&check.fixed_rows::<2>(0));
+            rows_at(&f, rows, &taus)
+        };
+        for (i, &tau) in taus.iter().enumerate() {
             let rows = if switching {
                 let phi = (f * tau).exp();
                 d.check_rows[i] = check * phi;
@@ -629,12 +648,7 @@ impl Discretisation {
                     .copy_from(&d.check_rows[i].fixed_rows::<2>(0));
                 rows
             } else {
-                let mut rows = SMatrix::<f64, 4, AUGMENTED>::zeros();
-                rows.set_row(0, &heave.transpose());
-                rows.set_row(1, &weighted.transpose());
-                rows.fixed_rows_mut::<2>(2)
-                    .copy_from(&check.fixed_rows::<2>(0));
-                rows_after(&f, rows, tau)
+                series[i]
             };
             for (j, column) in d.fused.iter_mut().enumerate() {
                 column[HEAVE_AT + i] = rows[(0, j)];

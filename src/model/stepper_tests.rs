@@ -451,3 +451,37 @@ fn passive_steps_across_the_bump_are_exact_pieces() {
         assert!(*w <= 1e-10, "state {i}: {w:e} of its peak");
     }
 }
+
+#[test]
+fn the_fma_and_sse2_kernels_agree() {
+    // The two paths of `combine` differ only in rounding (one rounding per fused
+    // multiply-add against two): over the bump, 5,000 steps, every state within 1e-12 of its
+    // peak. Where the CPU has no FMA both runs take the SSE2 path and agree exactly.
+    let run = |fma: bool| {
+        let mut m = model(DamperMode::Passive, Road::paper_bump(), &[]);
+        m.set_fma(fma);
+        let mut peak = [0.0f64; N_STATES];
+        let mut trace = Vec::new();
+        for _ in 0..5000 {
+            m.do_step(1e-3).unwrap();
+            let x = states(&m);
+            for (p, v) in peak.iter_mut().zip(x) {
+                *p = p.max(v.abs());
+            }
+            trace.push(x);
+        }
+        (trace, peak)
+    };
+    let (fast, peak) = run(true);
+    let (plain, _) = run(false);
+    for (a, b) in fast.iter().zip(&plain) {
+        for i in 0..N_STATES {
+            assert!(
+                (a[i] - b[i]).abs() <= 1e-12 * peak[i].max(1e-300),
+                "state {i}: {} vs {}",
+                a[i],
+                b[i]
+            );
+        }
+    }
+}
