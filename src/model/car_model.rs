@@ -301,20 +301,7 @@ impl Plant {
         if self.profile == RoadProfile::Inputs {
             // The host's heights are affine over the step (their input derivatives, or held):
             // one exact step, under the LQR feedback without feed-forward where there is one.
-            let (law, limit) = match (self.mode, self.controller.as_ref()) {
-                (DamperMode::Passive, _) => (LinearLaw::Passive, f64::INFINITY),
-                (DamperMode::SelfTuning, Some(c)) => (
-                    LinearLaw::Feedback(c.gain()),
-                    self.control.actuator_force_limit,
-                ),
-                (DamperMode::SemiActive, Some(c)) => {
-                    let damping = [self.control.damping_min, self.control.damping_max];
-                    let law =
-                        LinearLaw::SemiActive(c.gain(), damping, [stepper::Region::Demand; 2]);
-                    (law, self.control.actuator_force_limit)
-                }
-                _ => return None,
-            };
+            let (law, limit) = linear_law(self.mode, self.controller.as_ref(), &self.control)?;
             // do_step has put the inputs at the step's start here.
             let road = self.external;
             let e = self.exact.step(
@@ -328,32 +315,23 @@ impl Plant {
             road.height[i] = y;
             road.rate[i] = speed * slope;
         }
-        let (law, feedforward, limit) = match (self.mode, self.controller.as_ref()) {
-            (DamperMode::Passive, _) => {
-                // Only the wheels meet the road: split the step where they cross breakpoints.
-                let span = Span { h, speed, moment };
-                if let Some(x) = self.passive_across_breakpoints(x, span) {
-                    return x;
-                }
-                (LinearLaw::Passive, [0.0; 2], f64::INFINITY)
+        if self.mode == DamperMode::Passive {
+            // Only the wheels meet the road: split the step where they cross breakpoints.
+            let span = Span { h, speed, moment };
+            if let Some(x) = self.passive_across_breakpoints(x, span) {
+                return x;
             }
-            (DamperMode::SelfTuning | DamperMode::SemiActive, Some(c)) => {
-                // Every window lies within [rear wheel, front wheel + preview] over the step.
-                let ahead = front + travel + self.control.preview_distance.max(0.0);
-                if self.crosses_breakpoint(front - wheelbase - SEGMENT_LOOKAHEAD, ahead) {
-                    return None;
-                }
-                let ff = c.feedforward(&self.road, front);
-                let law = if self.mode == DamperMode::SemiActive {
-                    // The stepper finds the region pair at the step start.
-                    let damping = [self.control.damping_min, self.control.damping_max];
-                    LinearLaw::SemiActive(c.gain(), damping, [stepper::Region::Demand; 2])
-                } else {
-                    LinearLaw::Feedback(c.gain())
-                };
-                (law, ff, self.control.actuator_force_limit)
+        } else {
+            // Every window lies within [rear wheel, front wheel + preview] over the step.
+            let ahead = front + travel + self.control.preview_distance.max(0.0);
+            if self.crosses_breakpoint(front - wheelbase - SEGMENT_LOOKAHEAD, ahead) {
+                return None;
             }
-            _ => return None,
+        }
+        let (law, limit) = linear_law(self.mode, self.controller.as_ref(), &self.control)?;
+        let feedforward = match (&law, self.controller.as_ref()) {
+            (LinearLaw::Passive, _) | (_, None) => [0.0; 2],
+            (_, Some(c)) => c.feedforward(&self.road, front),
         };
         let e = self.exact.step(
             &self.car,
@@ -428,20 +406,20 @@ impl Plant {
         let wheels = [front, front - self.car.params.wheelbase()];
         let mut times = [0.0; stepper::MAX_PIECES - 1];
         let n = self.breakpoint_times(wheels, span.speed * span.h, span.speed, &mut times)?;
-        Some(self.pieces_from(x, span, &times[..n]))
+        Some(self.pieces_from(x, span, wheels, &times[..n]))
     }
 
-    /// The passive step of `h` s from `x` in the pieces between the breakpoint `times`.
+    /// The passive step of `h` s from `x`, the wheels at `wheels` (m), in the pieces between
+    /// the breakpoint `times`.
     fn pieces_from(
         &mut self,
         x: &[f64; N_STATES],
         span: Span,
+        wheels: [f64; 2],
         times: &[f64],
     ) -> Option<[f64; N_STATES]> {
         let Span { h, speed, moment } = span;
         let n = times.len();
-        let front = self.control.start_position + x[DISTANCE];
-        let wheels = [front, front - self.car.params.wheelbase()];
         let travel = speed * h;
         let mut pieces = [stepper::Piece::default(); stepper::MAX_PIECES];
         for k in 0..=n {
@@ -683,6 +661,27 @@ fn write_corners(
     for (front, rear, v) in pairs {
         out[front] = v[0];
         out[rear] = v[1];
+    }
+}
+
+/// The linear law of an exact step in `mode` and its actuator limit (N): passive, or the LQR
+/// feedback of `controller` (the semi-active projection on top; the stepper finds its region
+/// pair at the step start). None where a controlled mode has no controller.
+fn linear_law<'a>(
+    mode: DamperMode,
+    controller: Option<&'a PreviewController>,
+    control: &ControlParams,
+) -> Option<(LinearLaw<'a>, f64)> {
+    let limit = control.actuator_force_limit;
+    match (mode, controller) {
+        (DamperMode::Passive, _) => Some((LinearLaw::Passive, f64::INFINITY)),
+        (DamperMode::SelfTuning, Some(c)) => Some((LinearLaw::Feedback(c.gain()), limit)),
+        (DamperMode::SemiActive, Some(c)) => {
+            let damping = [control.damping_min, control.damping_max];
+            let regions = [stepper::Region::Demand; 2];
+            Some((LinearLaw::SemiActive(c.gain(), damping, regions), limit))
+        }
+        _ => None,
     }
 }
 

@@ -741,12 +741,7 @@ impl ExactStepper {
         let within = |u: &[f64]| u.iter().all(|f| f.abs() <= bound);
         let mut sums = [0.0; 3];
         match law {
-            LinearLaw::Passive => {
-                for _ in 0..parts {
-                    let acc = combine::<UNCHECKED>(&d.fused, &z, self.fma);
-                    d.advance(&acc, &mut z, &mut sums);
-                }
-            }
+            LinearLaw::Passive => d.propagate(parts, &mut z, &mut sums, self.fma),
             LinearLaw::Feedback(_) => {
                 let start = d.check.fixed_rows::<2>(0) * Augmented::from(z);
                 if !within(start.as_slice()) {
@@ -855,13 +850,7 @@ impl ExactStepper {
                 }
             };
             match slot {
-                Some(slot) => {
-                    let d = &self.slots[slot];
-                    for _ in 0..key.2 {
-                        let acc = combine::<UNCHECKED>(&d.fused, &z, self.fma);
-                        d.advance(&acc, &mut z, &mut sums);
-                    }
-                }
+                Some(slot) => self.slots[slot].propagate(key.2, &mut z, &mut sums, self.fma),
                 None => {
                     // Any passive slot at this speed holds F (it does not depend on h).
                     let slot = self.prepare(car, wk, law, h, speed);
@@ -930,6 +919,16 @@ impl ExactStepper {
 }
 
 impl Discretisation {
+    /// Moves `z` over `parts` sub-intervals under a law with nothing to check, adding their
+    /// comfort integrals to `sums`.
+    #[inline(always)]
+    fn propagate(&self, parts: usize, z: &mut [f64; AUGMENTED], sums: &mut [f64; 3], fma: bool) {
+        for _ in 0..parts {
+            let acc = combine::<UNCHECKED>(&self.fused, z, fma);
+            self.advance(&acc, z, sums);
+        }
+    }
+
     /// Moves `z` over one sub-interval from the fused rows `acc` applied to it, and adds the
     /// sub-interval's ∫z̈², ∫a_w², ∫a_w⁴ to `sums`.
     #[inline(always)]
