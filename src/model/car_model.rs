@@ -7,6 +7,7 @@ use super::damper::{self, DamperMode};
 use super::halfcar::{Corners, Forces, HalfCar, MechState, RATE, RoadInput};
 use super::params::{self, ControlParams, VehicleParams};
 use super::preview::PreviewController;
+use super::preview_costate::{Costate, CostateEnds};
 use super::road::Road;
 use super::road_source::{self, ExternalRoad, RoadProfile};
 use super::stepper::{self, ExactStepper, LinearLaw};
@@ -22,6 +23,8 @@ use std::path::{Path, PathBuf};
 mod linearize;
 #[path = "output_rates.rs"]
 mod output_rates;
+#[path = "preview_steps.rs"]
+mod preview_steps;
 #[cfg(test)]
 #[path = "road_inputs_tests.rs"]
 mod road_inputs_tests;
@@ -143,6 +146,14 @@ struct Plant {
     displacement_bound: f64,
     /// The exact passive discretisation last used (derived data, see [`ExactStepper`]).
     exact: ExactStepper,
+    /// The preview costate where the last exact step with a breakpoint in a window ended.
+    costate: Option<Costate>,
+    /// The costate's jumps and window-end forces for the last speed asked (derived data).
+    costate_ends: Option<CostateEnds>,
+    /// The pieces of the step in progress, allocated with the instance (a 6 kB array
+    /// initialised on the stack at every step across breakpoints cost more than the rest of
+    /// the step's bookkeeping).
+    pieces: Box<[stepper::Piece; stepper::MAX_PIECES]>,
 }
 
 /// One evaluation of the right-hand side with the intermediate quantities the outputs need.
@@ -179,6 +190,9 @@ impl Plant {
             },
             displacement_bound: DISPLACEMENT_MARGIN,
             exact: ExactStepper::default(),
+            costate: None,
+            costate_ends: None,
+            pieces: Box::new([stepper::Piece::default(); stepper::MAX_PIECES]),
         }
     }
 
@@ -236,6 +250,8 @@ impl Plant {
         self.static_loads = vehicle.static_tire_loads();
         self.control = control;
         self.exact.invalidate();
+        self.costate = None;
+        self.costate_ends = None;
         // Wheelbase or preview distance may have changed: prepare the kernel again on next use.
         self.preview_speed = f64::NAN;
     }
@@ -290,6 +306,7 @@ impl Plant {
         moment: [f64; 2],
         speed_rate: f64,
     ) -> Option<[f64; N_STATES]> {
+        let carried = self.costate.take();
         if speed_rate != 0.0 {
             return None;
         }
@@ -305,7 +322,8 @@ impl Plant {
             // do_step has put the inputs at the step's start here.
             let road = self.external;
             let e = self.exact.step(
-                &self.car, &self.wk, law, h, speed, &mech, &wk, &road, moment, [0.0; 2], limit,
+                &self.car, &self.wk, law, h, speed, &mech, &wk, &road, moment, [0.0; 2], &[0.0; 8],
+                limit,
             )?;
             return Some(exact_result(x, &e, travel));
         }
@@ -325,7 +343,8 @@ impl Plant {
             // Every window lies within [rear wheel, front wheel + preview] over the step.
             let ahead = front + travel + self.control.preview_distance.max(0.0);
             if self.crosses_breakpoint(front - wheelbase - SEGMENT_LOOKAHEAD, ahead) {
-                return None;
+                let span = Span { h, speed, moment };
+                return self.preview_across_breakpoints(x, span, carried);
             }
         }
         let (law, limit) = linear_law(self.mode, self.controller.as_ref(), &self.control)?;
@@ -344,6 +363,7 @@ impl Plant {
             &road,
             moment,
             feedforward,
+            &[0.0; 8],
             limit,
         )?;
         Some(exact_result(x, &e, travel))
@@ -383,14 +403,7 @@ impl Plant {
         if depth >= MAX_HALVINGS {
             return None;
         }
-        let h = 0.5 * span.h;
-        let [m, dm] = span.moment;
-        let first = Span { h, ..span };
-        let second = Span {
-            h,
-            moment: [m + dm * h, dm],
-            ..span
-        };
+        let (first, second) = span.halves();
         let mid = self.passive_span(x, first, depth + 1)?;
         self.passive_span(&mid, second, depth + 1)
     }
@@ -421,7 +434,7 @@ impl Plant {
         let Span { h, speed, moment } = span;
         let n = times.len();
         let travel = speed * h;
-        let mut pieces = [stepper::Piece::default(); stepper::MAX_PIECES];
+        let pieces = &mut self.pieces;
         for k in 0..=n {
             let start = if k == 0 { 0.0 } else { times[k - 1] };
             let end = if k == n { h } else { times[k] };
@@ -434,19 +447,26 @@ impl Plant {
                 road.height[i] = y - slope * speed * 0.5 * (end - start);
                 road.rate[i] = speed * slope;
             }
-            pieces[k] = stepper::Piece { start, road };
+            pieces[k] = stepper::Piece {
+                start,
+                road,
+                ..Default::default()
+            };
         }
         let mech: [f64; 8] = std::array::from_fn(|i| x[i]);
         let wk: [f64; WK_STATES] = std::array::from_fn(|i| x[COMFORT + i]);
-        let e = self.exact.passive_pieces(
+        let e = self.exact.pieces(
             &self.car,
             &self.wk,
+            LinearLaw::Passive,
             h,
             speed,
             &mech,
             &wk,
-            &pieces[..=n],
+            &self.pieces[..=n],
             moment,
+            &[0.0; 8],
+            f64::INFINITY,
         )?;
         Some(exact_result(x, &e, travel))
     }
@@ -675,13 +695,27 @@ fn linear_law<'a>(
     let limit = control.actuator_force_limit;
     match (mode, controller) {
         (DamperMode::Passive, _) => Some((LinearLaw::Passive, f64::INFINITY)),
-        (DamperMode::SelfTuning, Some(c)) => Some((LinearLaw::Feedback(c.gain()), limit)),
+        (DamperMode::SelfTuning, Some(c)) => {
+            Some((LinearLaw::Feedback(exact_controller(c)), limit))
+        }
         (DamperMode::SemiActive, Some(c)) => {
             let damping = [control.damping_min, control.damping_max];
             let regions = [stepper::Region::Demand; 2];
-            Some((LinearLaw::SemiActive(c.gain(), damping, regions), limit))
+            Some((
+                LinearLaw::SemiActive(exact_controller(c), damping, regions),
+                limit,
+            ))
         }
         _ => None,
+    }
+}
+
+/// The preview LQR's maps an exact step needs.
+fn exact_controller(c: &PreviewController) -> stepper::Controller<'_> {
+    stepper::Controller {
+        gain: c.gain(),
+        closed_loop: c.closed_loop(),
+        costate_force: c.costate_maps().0,
     }
 }
 
@@ -719,6 +753,21 @@ struct Span {
     h: f64,
     speed: f64,
     moment: [f64; 2],
+}
+
+impl Span {
+    /// The span's first and second halves.
+    fn halves(self) -> (Span, Span) {
+        let h = 0.5 * self.h;
+        let [m, dm] = self.moment;
+        let first = Span { h, ..self };
+        let second = Span {
+            h,
+            moment: [m + dm * h, dm],
+            ..self
+        };
+        (first, second)
+    }
 }
 
 /// How often a passive step with more breakpoints than the stepper takes at once is halved.
@@ -1190,7 +1239,14 @@ impl Model for HalfCarModel {
                     rates: [dv, dm],
                     road: self.external,
                 };
-                solver::integrate(&mut system, t0, &x0, h, max_step)?
+                let mut x = solver::integrate(&mut system, t0, &x0, h, max_step)?;
+                if dv == 0.0 {
+                    // The distance of a constant speed, as an exact step would end it (the
+                    // substeps' sum differs in its last bits): the preview costate carried
+                    // across this step belongs to exactly this position.
+                    x[DISTANCE] = x0[DISTANCE] + v0 * h;
+                }
+                x
             }
         };
         stepper::flush_negligible(&mut x, &NOMINALS);

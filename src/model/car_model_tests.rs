@@ -112,17 +112,32 @@ fn do_step_lands_exactly_on_t_plus_h() {
 
 #[test]
 fn co_simulation_does_not_depend_on_the_communication_step() {
-    // Over the whole bump (rear wheel leaves it at 4.3 m / V = 0.387 s).
-    for mode in [DamperMode::Passive, DamperMode::SelfTuning] {
+    // Over the whole bump (rear wheel leaves it at 4.3 m / V = 0.387 s). Every step is
+    // exact (the self-tuning one carries the preview costate across the breakpoints), so
+    // the step sizes differ only by rounding. The default actuator limit (2500 N) is reached
+    // for ≈ 20 ms at the bump's far edge, and a step that saturates takes RK4 substeps,
+    // whose error across the bump's kinks (≈ 1e-6 of the peak) depends on where the step
+    // starts: the design exempts those steps, so the strict check runs with a limit no
+    // demand reaches, and the default limit gets the RK4 fallback's bound.
+    for (mode, limit, bound) in [
+        (DamperMode::Passive, None, 1e-10),
+        (DamperMode::SelfTuning, Some(1e6), 1e-10),
+        (DamperMode::SelfTuning, None, 1e-5),
+    ] {
         let runs: Vec<_> = [1e-4, 1e-3, 1e-2]
             .iter()
-            .map(|&h| run(&mut model(mode, Road::paper_bump()), h, 0.6, 1e-2))
+            .map(|&h| {
+                let mut m = model(mode, Road::paper_bump());
+                if let Some(limit) = limit {
+                    m.set_real(slot::ACTUATOR_FORCE_LIMIT, limit).unwrap();
+                }
+                run(&mut m, h, 0.6, 1e-2)
+            })
             .collect();
         let d1 = max_relative_difference(&runs[1], &runs[0], 8);
         let d2 = max_relative_difference(&runs[2], &runs[0], 8);
-        eprintln!("{mode:?}: 1 ms vs 0.1 ms {d1:e}, 10 ms vs 0.1 ms {d2:e}");
-        // The substep grid is the same; only round-off in the substep times differs.
-        assert!(d1 < 1e-9 && d2 < 1e-9, "{mode:?}: {d1:e} {d2:e}");
+        eprintln!("{mode:?} (limit {limit:?}): 1 ms vs 0.1 ms {d1:e}, 10 ms vs 0.1 ms {d2:e}");
+        assert!(d1 < bound && d2 < bound, "{mode:?}: {d1:e} {d2:e}");
     }
 }
 
@@ -838,6 +853,9 @@ fn model_exchange_derivatives_reproduce_co_simulation() {
     // with CS.
     for mode in [DamperMode::Passive, DamperMode::SelfTuning] {
         let mut cs = model(mode, Road::paper_bump());
+        // No saturation (see co_simulation_does_not_depend_on_the_communication_step): every
+        // CS step is exact.
+        cs.set_real(slot::ACTUATOR_FORCE_LIMIT, 1e6).unwrap();
         let mut me = cs.clone();
         let mut x = [0.0; N_STATES];
         me.get_states(&mut x);
@@ -856,7 +874,7 @@ fn model_exchange_derivatives_reproduce_co_simulation() {
         // the 1 nm one across the kink (≈ 1e-10 s: an error ≈ 1e-9 m/s at the bump's edge)
         // sees the segment its substep lies on.
         let mut kinks = Vec::new();
-        if mode == DamperMode::Passive {
+        {
             let road = Road::paper_bump();
             let v = cs.get_real(slot::VEHICLE_SPEED);
             let wheelbase = VehicleParams::default().wheelbase();
@@ -866,6 +884,11 @@ fn model_exchange_derivatives_reproduce_co_simulation() {
                         for side in [1.5, 0.5] {
                             kinks.push((d + offset - side * SEGMENT_LOOKAHEAD) / v);
                         }
+                    }
+                    if mode == DamperMode::SelfTuning {
+                        // The feed-forward's curvature jumps where a breakpoint enters the
+                        // windows' far end, preview_distance ahead of the front wheel.
+                        kinks.push((d - cs.get_real(slot::PREVIEW_DISTANCE)) / v);
                     }
                 }
             }
@@ -892,17 +915,13 @@ fn model_exchange_derivatives_reproduce_co_simulation() {
             }
         }
         eprintln!("{mode:?}: ME vs CS over 0.5 s: {worst:e}");
-        // Self-tuning CS runs the same RK4 grid: only the order of operations differs. The
-        // passive CS step is exact, so the difference is the ME run's error: RK4 at 0.1 ms
+        // The CS step is exact, so the difference is the ME run's error: RK4 at 0.1 ms
         // between kinks (≈ t·|λ|⁵·dt⁴/120 ≈ 1e-9 of a state) and the 1 nm substeps across
         // them, ≈ 18 m/s² · 1e-10 s ≈ 2e-9 m/s at the bump's edge against the 1e-3 floor
-        // (measured 2.2e-7; CS on RK4 across the kinks would differ by 1e-1).
-        let tolerance = if mode == DamperMode::Passive {
-            1e-6
-        } else {
-            1e-9
-        };
-        assert!(worst < tolerance, "{mode:?}: {worst:e}");
+        // (measured 2.2e-7 passive; CS on RK4 across the kinks would differ by 1e-1). The
+        // self-tuning feed-forward has no kink of its own (its slope is continuous; only its
+        // curvature jumps where a breakpoint enters a window), so the same bound holds.
+        assert!(worst < 1e-6, "{mode:?}: {worst:e}");
     }
 }
 
@@ -1095,7 +1114,12 @@ fn a_self_tuning_ramp_over_the_bump_matches_constant_speed_tenth_steps() {
     // reference's speed error: |V − V_mid| ≤ 12 m/s²·0.05 ms = 6e-4 m/s (7.5e-5 of V), which
     // moves u_ff by about 5× that (preview test: 9e-3 for 1.7e-3), ≤ 4e-4 of its peak, with
     // opposite signs in the two halves of each step. The car (|λ| ≤ 100 1/s, |λ|·0.1 ms ≤
-    // 0.01) sees it averaged, ≲ 0.01 of it: 4e-6 of the peak (measured 2.9e-7).
+    // 0.01) sees it averaged, ≲ 0.01 of it: 4e-6 of the peak (measured 2.9e-7 while both
+    // runs took the same RK4 substeps). The constant-speed reference now steps exactly across
+    // the bump while the ramp still takes RK4 substeps there, whose error straddling the
+    // bump's kinks is ≈ 1e-4 of the peak (the ME test's "1e-1" over 0.5 s of 1e-2 floors):
+    // the bound is that, 1e-4 (measured 4.2e-5); a ramp holding its build speed instead of
+    // following V(t) is off by 8e-3 and still fails it.
     let (rate, h_ref, t_end): (f64, f64, f64) = (12.0, 1e-4, 0.5);
     let a = ramp(DamperMode::SelfTuning, 0.0, 1e-3, t_end);
     let mut m = HalfCarModel::new(None);
@@ -1118,7 +1142,7 @@ fn a_self_tuning_ramp_over_the_bump_matches_constant_speed_tenth_steps() {
     assert!(s_end.iter().all(|s| (s - 5.5).abs() < 1e-9), "{s_end:?}");
     let d = max_relative_difference(&a, &b, 8);
     eprintln!("self_tuning ramp over the bump: 1 ms vs 0.1 ms constant-speed steps {d:e}");
-    assert!(d < 4e-6, "{d:e}");
+    assert!(d < 1e-4, "{d:e}");
 }
 
 #[test]
@@ -1134,4 +1158,80 @@ fn bench_do_step() {
         let per = start.elapsed().as_secs_f64() / n as f64;
         eprintln!("{mode:?}: do_step(1 ms) {:.0} ns", per * 1e9);
     }
+}
+
+#[test]
+fn the_preview_costate_carries_the_feed_forward_across_the_bump() {
+    // Every 1 ms step with the bump inside a preview window is exact (no actuator limit
+    // reached), and the costate it ends with gives the feed-forward of the kernel-table
+    // path (an independent computation: block sums of a Hermite-tabulated kernel, accurate
+    // to ≈ 1e-10 of the peak) and equals the costate rebuilt from its definition (a Horner
+    // chain over the window's breakpoints) at that position. Bound 1e-9 of the peak
+    // feed-forward for both: far above the table's error, far below the 1e-4 of a costate
+    // missing one breakpoint's jump (each of the 601 carries ≈ 1/600 of the bump).
+    let mut m = model(DamperMode::SelfTuning, Road::paper_bump());
+    m.set_real(slot::ACTUATOR_FORCE_LIMIT, 1e6).unwrap();
+    let mut table = m.plant.controller.clone().unwrap();
+    let preview = m.plant.control.preview_distance;
+    table.set_preview_on(&m.plant.road, V, preview, m.plant.car.params.wheelbase());
+    let (mut carried, mut rebuilt, mut peak, mut checked) = (0.0_f64, 0.0_f64, 0.0_f64, 0);
+    for _ in 0..450 {
+        let before = m.exact_steps();
+        m.do_step(1e-3).unwrap();
+        assert!(
+            m.exact_steps() > before,
+            "a step at t = {} was not exact",
+            m.time
+        );
+        let (Some(c), Some(ends)) = (m.plant.costate, m.plant.costate_ends) else {
+            continue;
+        };
+        let controller = m.plant.controller.as_ref().unwrap();
+        let force = controller.costate_maps().0;
+        let ends_u = ends.end_terms(&m.plant.road, c.front);
+        let expected = table.feedforward(&m.plant.road, c.front);
+        let scratch = ends.costate_at(controller, &m.plant.road, c.front);
+        let u = force * SVector::<f64, 8>::from(c.g);
+        let us = force * SVector::<f64, 8>::from(scratch);
+        for i in 0..2 {
+            carried = carried.max((u[i] + ends_u[i] - expected[i]).abs());
+            rebuilt = rebuilt.max((us[i] - u[i]).abs());
+            peak = peak.max(expected[i].abs());
+        }
+        checked += 1;
+    }
+    eprintln!(
+        "costate over {checked} steps: carried {carried:e} N, rebuilt {rebuilt:e} N, peak {peak:e} N"
+    );
+    assert!(checked > 300, "{checked}");
+    assert!(
+        carried < 1e-9 * peak && rebuilt < 1e-9 * peak,
+        "{carried:e} {rebuilt:e} {peak:e}"
+    );
+}
+
+#[test]
+fn a_state_saved_inside_the_preview_window_continues_to_rounding() {
+    // The costate is part of the saved state: a restore in the middle of the bump continues
+    // as the run that was saved, to rounding. Not to the bit: the cached discretisations are
+    // derived data, rebuilt on restore, and whether a piece of road meets a cached e^{Fτ} or
+    // a Taylor series depends on the pieces seen before (both exact to ≈ 1e-15). Bound 1e-12
+    // of each state (measured 5.6e-13); the costate itself must come back to the bit.
+    let mut m = model(DamperMode::SelfTuning, Road::paper_bump());
+    for _ in 0..120 {
+        m.do_step(1e-3).unwrap();
+    }
+    assert!(m.plant.costate.is_some());
+    let mut bytes = Vec::new();
+    m.save(&mut bytes);
+    let mut r = model(DamperMode::SelfTuning, Road::flat());
+    r.restore(&bytes).unwrap();
+    assert_eq!(r.plant.costate, m.plant.costate);
+    for _ in 0..200 {
+        m.do_step(1e-3).unwrap();
+        r.do_step(1e-3).unwrap();
+    }
+    let d = max_relative_difference(&[m.state()], &[r.state()], 8);
+    eprintln!("restored inside the window: {d:e}");
+    assert!(d < 1e-12, "{d:e}");
 }

@@ -9,6 +9,7 @@ pub mod iso8608;
 pub mod lqr;
 pub mod params;
 pub mod preview;
+pub mod preview_costate;
 pub mod road;
 pub mod road_source;
 pub mod solver;

@@ -791,6 +791,17 @@ impl PreviewController {
         let ff = self.feedforward_at(road, front_position, speed);
         [fb[0] + ff[0], fb[1] + ff[1]]
     }
+
+    /// What the preview costate of an exact step needs ([`super::preview_costate`]): M_a
+    /// (u_ff = M_a·g, N per unit of g), P·E (the costate a unit road rate injects at each
+    /// wheel) and the preview time (s) past which the kernel has decayed below 1e-17.
+    pub fn costate_maps(&self) -> (&SMatrix<f64, 2, 8>, &SMatrix<f64, 8, 2>, f64) {
+        (
+            &self.antiderivative_map,
+            &self.road_costate,
+            DECAY_TIME_CONSTANTS / self.slowest_rate,
+        )
+    }
 }
 
 /// The key that tells `road` apart from other roads cheaply.

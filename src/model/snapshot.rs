@@ -1,8 +1,8 @@
 //! The bytes of a [`HalfCarModel`] in an FMU state, and the bounds-checked codec they are written
 //! with. The payload holds what decides the future: the value stores (every parameter, input
 //! and state), the clocks, the initialised flag, the pending input derivatives (the road
-//! inputs' too), the damper mode and the road table itself (the file on disk may have changed
-//! since); a generated ISO 8608 road is not stored but regenerated from the parameters, which
+//! inputs' too), the damper mode, the road table itself (the file on disk may have changed
+//! since) and the preview costate the next exact step continues from; a generated ISO 8608 road is not stored but regenerated from the parameters, which
 //! gives the same bits. The car, the
 //! controller and the preview kernel are rebuilt from those exactly as initialisation builds
 //! them, which is deterministic, so the restored model continues bit for bit.
@@ -15,6 +15,7 @@
 use super::{HalfCarModel, params};
 use crate::model::Model;
 use crate::model::damper::DamperMode;
+use crate::model::preview_costate::Costate;
 use crate::model::road::Road;
 use crate::model::road_source::{self, ExternalRoad, RoadProfile};
 use crate::variables::{N_INTEGERS, N_REALS, N_STRINGS, slot};
@@ -209,6 +210,17 @@ pub(super) fn save(m: &HalfCarModel, out: &mut Vec<u8>) {
         // form is the one Road::parse reads back bit-identical.
         put_str(out, &m.plant.road.to_csv(""));
     }
+    // The preview costate the next step continues from (it carries the feed-forward across
+    // the road's breakpoints, with the rounding of the steps that made it).
+    match m.plant.costate {
+        Some(c) => {
+            put_u8(out, 1);
+            for x in [c.front, c.speed].iter().chain(&c.g) {
+                put_f64(out, *x);
+            }
+        }
+        None => put_u8(out, 0),
+    }
 }
 
 /// Replaces `m` by the model that `bytes` (from [`save`]) describe; `m` keeps its resource
@@ -277,6 +289,20 @@ pub(super) fn restore(m: &mut HalfCarModel, bytes: &[u8]) -> Result<(), String> 
     } else {
         None
     };
+    let costate = if r.bool("the preview costate flag")? {
+        let front = r.f64("the preview costate's position")?;
+        let speed = r.f64("the preview costate's speed")?;
+        let mut g = [0.0; 8];
+        for x in &mut g {
+            *x = r.f64("the preview costate")?;
+        }
+        if !(front.is_finite() && speed.is_finite() && g.iter().all(|x| x.is_finite())) {
+            return Err("the preview costate is not finite".into());
+        }
+        Some(Costate { front, speed, g })
+    } else {
+        None
+    };
     r.finish("the model")?;
 
     let mut restored = HalfCarModel::new(m.resources.clone());
@@ -304,6 +330,7 @@ pub(super) fn restore(m: &mut HalfCarModel, bytes: &[u8]) -> Result<(), String> 
     restored.inputs = inputs;
     if initialized {
         restored.plant.ensure_preview(inputs[0]);
+        restored.plant.costate = costate;
     }
     // The re-synthesis message would report a design change that did not happen.
     restored.messages.clear();

@@ -30,16 +30,24 @@
 //! is kept only if the switching functions v_i, d_i + c_min·v_i and d_i + c_max·v_i (linear
 //! in the state) keep their signs, clear of 0 by a bending margin, at every checked point.
 //!
-//! Steps where a wheel or a preview window meets a breakpoint (the paper bump, 1 mm apart),
-//! a ramping speed, a semi-active switch and saturated stretches fall back to the RK4
-//! substeps of [`super::solver`].
+//! While a road breakpoint lies inside a preview window the feed-forward is not constant, but
+//! it is linear too: u_ff = M_a·g + (window-end forces), with the preview costate g
+//! ([`super::preview_costate`]) appended to the state (8 more columns, ġ = −A_clᵀ·g) and
+//! jumping where a breakpoint enters a window or leaves it at a wheel; a step without the
+//! costate uses only the first [`BASE`] columns, at the cost it had before.
+//!
+//! A ramping speed, a semi-active switch, a semi-active step across a breakpoint and
+//! saturated stretches fall back to the RK4 substeps of [`super::solver`].
 
 use super::comfort::{WK_STATES, WeightingFilter};
 use super::halfcar::{Forces, HalfCar, MechState, RATE, RoadInput};
 use nalgebra::{SMatrix, SVector};
 
-/// Size of the augmented state `[mech (8), Wk (8), zr1, zr2, żr1, żr2, M, Ṁ, u_ff1, u_ff2]`.
-pub const AUGMENTED: usize = 24;
+/// Size of the augmented state `[mech (8), Wk (8), zr1, zr2, żr1, żr2, M, Ṁ, u_ff1, u_ff2,
+/// g (8)]`.
+pub const AUGMENTED: usize = 32;
+/// The columns a step without a preview costate uses (all but g).
+const BASE: usize = 24;
 /// Position of the Wk filter states in the augmented state.
 const WK: usize = 8;
 /// Position of the road heights zr1, zr2 (m).
@@ -50,8 +58,11 @@ const ROAD_RATE: usize = 18;
 const MOMENT: usize = 20;
 /// Position of its rate Ṁ (N·m/s).
 const MOMENT_RATE: usize = 21;
-/// Position of the preview feed-forward forces [front, rear] (N), constant over a step.
+/// Position of the preview feed-forward's window-end forces [front, rear] (N), constant over
+/// a step or piece.
 const FEEDFORWARD: usize = 22;
+/// Position of the preview costate g (see [`super::preview_costate`]): u_ff adds M_a·g.
+const COSTATE: usize = 24;
 /// Fraction of the actuator limit the force may reach at the checked points of an exact
 /// self-tuning step. Between the points (at most 0.25 ms apart) the force, a sum of the car's
 /// modes (|λ| ≤ 100 1/s for the force), bends by less than |ü|·Δt²/8 ≈ 1e7·6e-8/8 N, far
@@ -79,8 +90,9 @@ type Augmented = SVector<f64, AUGMENTED>;
 type Transition = SMatrix<f64, AUGMENTED, AUGMENTED>;
 
 /// Rows of the fused propagation of one sub-interval: the moving states (mechanical and Wk),
-/// z̈ and a_w at the 5 Gauss nodes, and the two demands at the 5 nodes.
-const FUSED: usize = ROAD_HEIGHT + 22;
+/// z̈ and a_w at the 5 Gauss nodes, the two demands at the 5 nodes and the end, and the
+/// preview costate.
+const FUSED: usize = COSTATE_AT + 8;
 /// Where z̈ at the nodes starts in the fused rows (then a_w, then the demands [front, rear]
 /// at the 5 nodes and at the sub-interval's end).
 const HEAVE_AT: usize = ROAD_HEIGHT;
@@ -88,6 +100,9 @@ const WEIGHTED_AT: usize = HEAVE_AT + 5;
 const DEMAND_AT: usize = WEIGHTED_AT + 5;
 /// The fused rows a law without a force to check needs.
 const UNCHECKED: usize = DEMAND_AT;
+/// Where the costate rows start: the rows a law with a force to check needs end here.
+const COSTATE_AT: usize = DEMAND_AT + 12;
+const CHECKED: usize = COSTATE_AT;
 
 /// The fused rows, column by column: a sub-interval is then the sum of the columns scaled by
 /// the state's entries, which vectorises (the SSE2 path skips the entries that are 0: the
@@ -95,8 +110,15 @@ const UNCHECKED: usize = DEMAND_AT;
 /// branch per column costs more than the 4-wide work it saves).
 type Fused = [[f64; FUSED]; AUGMENTED];
 
-/// Rows of the Taylor generator ([`Discretisation::generator`]): F, then the z̈ and a_w rows.
-const TAYLOR_ROWS: usize = AUGMENTED + 2;
+/// Rows of the Taylor generator ([`Discretisation::generator`]): F on the states without the
+/// costate, the z̈ and a_w rows, the two demands, then F on the costate.
+const TAYLOR_HEAVE: usize = BASE;
+const TAYLOR_WEIGHTED: usize = BASE + 1;
+const TAYLOR_DEMAND: usize = BASE + 2;
+const TAYLOR_COSTATE: usize = BASE + 4;
+/// The generator rows a passive piece needs, and those of a piece with the costate.
+const TAYLOR_PASSIVE: usize = TAYLOR_DEMAND;
+const TAYLOR_ROWS: usize = TAYLOR_COSTATE + 8;
 /// Most terms of a Taylor propagation; a piece whose series has not converged by then goes
 /// to RK4.
 const TAYLOR_TERMS: usize = 40;
@@ -112,28 +134,32 @@ const TAYLOR_LONGEST: f64 = 1e-3;
 /// takes the RK4 substeps.
 pub const MAX_PIECES: usize = 48;
 
-/// The first `R` fused rows applied to `z`: Σ_j z_j·column_j, by 4-wide fused multiply-adds
-/// where the CPU has them (`fma`, see [`ExactStepper::fma`]).
+/// The first `R` fused rows applied to the first `C` entries of `z`: Σ_j z_j·column_j, by
+/// 4-wide fused multiply-adds where the CPU has them (`fma`, see [`ExactStepper::fma`]).
 #[inline(always)]
-fn combine<const R: usize>(columns: &Fused, z: &[f64; AUGMENTED], fma: bool) -> [f64; R] {
-    const { assert!(R <= FUSED) };
+fn combine<const R: usize, const C: usize>(
+    columns: &Fused,
+    z: &[f64; AUGMENTED],
+    fma: bool,
+) -> [f64; R] {
+    const { assert!(R <= FUSED && C <= AUGMENTED) };
     #[cfg(target_arch = "x86_64")]
     if fma {
         // SAFETY: `fma` is true only where the running CPU reported AVX2 and FMA.
-        return unsafe { combine_fma::<R>(columns, z) };
+        return unsafe { combine_fma::<R, C>(columns, z) };
     }
     let _ = fma;
-    combine_portable::<R>(columns, z)
+    combine_portable::<R, C>(columns, z)
 }
 
-/// [`combine`] with AVX2 and FMA: the 24 columns are 24 runs of vfmadd over the rows, a
+/// [`combine`] with AVX2 and FMA: the C columns are C runs of vfmadd over the rows, a
 /// quarter of the SSE2 instructions. A fused multiply-add rounds once where mul + add rounds
 /// twice: the two paths agree to the last bit or two, far below the model's accuracy.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn combine_fma<const R: usize>(columns: &Fused, z: &[f64; AUGMENTED]) -> [f64; R] {
+fn combine_fma<const R: usize, const C: usize>(columns: &Fused, z: &[f64; AUGMENTED]) -> [f64; R] {
     let mut acc = [0.0; R];
-    for (column, &zj) in columns.iter().zip(z) {
+    for (column, &zj) in columns[..C].iter().zip(z) {
         for (a, &cj) in acc.iter_mut().zip(column) {
             *a = cj.mul_add(zj, *a);
         }
@@ -143,9 +169,12 @@ fn combine_fma<const R: usize>(columns: &Fused, z: &[f64; AUGMENTED]) -> [f64; R
 
 /// [`combine`] on any CPU (x86-64's baseline SSE2: 2-wide mul and add).
 #[inline(always)]
-fn combine_portable<const R: usize>(columns: &Fused, z: &[f64; AUGMENTED]) -> [f64; R] {
+fn combine_portable<const R: usize, const C: usize>(
+    columns: &Fused,
+    z: &[f64; AUGMENTED],
+) -> [f64; R] {
     let mut acc = [0.0; R];
-    for (column, &zj) in columns.iter().zip(z) {
+    for (column, &zj) in columns[..C].iter().zip(z) {
         if zj != 0.0 {
             // R ≤ FUSED: the zip ends with acc.
             for (a, &cj) in acc.iter_mut().zip(column) {
@@ -222,17 +251,29 @@ pub enum Region {
     Hardest = 2,
 }
 
+/// The preview LQR as an exact step sees it: u = −K·xr + u_ff, u_ff = M_a·g + (window ends),
+/// ġ = −A_clᵀ·g (see [`super::preview_costate`]).
+#[derive(Debug, Clone, Copy)]
+pub struct Controller<'a> {
+    /// K, N per unit of xr.
+    pub gain: &'a SMatrix<f64, 2, 8>,
+    /// A_cl, 1/s.
+    pub closed_loop: &'a SMatrix<f64, 8, 8>,
+    /// M_a, N per unit of g.
+    pub costate_force: &'a SMatrix<f64, 2, 8>,
+}
+
 /// The damper law of an exact step: the linear part of u = −K·xr + u_ff (self-tuning while
 /// unsaturated) or none (passive).
 #[derive(Debug, Clone, Copy)]
 pub enum LinearLaw<'a> {
     /// u ≡ 0.
     Passive,
-    /// u = −K·xr + u_ff with this gain K, N per unit of xr.
-    Feedback(&'a SMatrix<f64, 2, 8>),
+    /// u = −K·xr + u_ff.
+    Feedback(Controller<'a>),
     /// The demand −K·xr + u_ff projected onto a damper in [c_min, c_max] (N·s/m), on the
     /// given region per corner.
-    SemiActive(&'a SMatrix<f64, 2, 8>, [f64; 2], [Region; 2]),
+    SemiActive(Controller<'a>, [f64; 2], [Region; 2]),
 }
 
 impl LinearLaw<'_> {
@@ -329,18 +370,23 @@ pub struct ExactStepper {
     wanted: f64,
 }
 
-/// One piece of an exact passive step between road breakpoints: where it starts (s after
-/// the step's start) and the road under the wheels from there (heights and rates, constant
-/// rates until the next piece).
+/// One piece of an exact step between road breakpoints: where it starts (s after the step's
+/// start), the road under the wheels from there (heights and rates, constant rates until the
+/// next piece) and the preview's inputs.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Piece {
     /// Start, s after the step's start.
     pub start: f64,
     /// Road heights (m) and rates (m/s) under the wheels at the start.
     pub road: RoadInput,
+    /// The feed-forward's window-end forces over the piece, N.
+    pub feedforward: [f64; 2],
+    /// What the preview costate gains at the start (breakpoints entering or leaving a window).
+    pub jump: [f64; 8],
 }
 
-/// The end of one exact step: the mechanical and Wk states and the three comfort increments.
+/// The end of one exact step: the mechanical and Wk states, the three comfort increments and
+/// the preview costate.
 #[derive(Debug, Clone, Copy)]
 pub struct ExactStep {
     /// `[z, θ, zu1, zu2, ż, θ̇, żu1, żu2]` at the end.
@@ -351,6 +397,8 @@ pub struct ExactStep {
     pub energy: f64,
     pub weighted_energy: f64,
     pub weighted_dose: f64,
+    /// The preview costate g at the end (see [`super::preview_costate`]).
+    pub costate: [f64; 8],
 }
 
 impl ExactStep {
@@ -362,6 +410,7 @@ impl ExactStep {
             energy: sums[0],
             weighted_energy: sums[1],
             weighted_dose: sums[2],
+            costate: std::array::from_fn(|i| z[COSTATE + i]),
         }
     }
 }
@@ -390,22 +439,37 @@ fn generator(
         let mut road = RoadInput::default();
         let mut moment = 0.0;
         let mut feedforward = Forces::zeros();
+        let controller = match law {
+            LinearLaw::Passive => None,
+            LinearLaw::Feedback(c) | LinearLaw::SemiActive(c, ..) => Some(c),
+        };
         match j {
             0..8 => mech[j] = 1.0,
             ROAD_HEIGHT | 17 => road.height[j - ROAD_HEIGHT] = 1.0,
             ROAD_RATE | 19 => road.rate[j - ROAD_RATE] = 1.0,
             MOMENT => moment = 1.0,
             FEEDFORWARD | 23 => feedforward[j - FEEDFORWARD] = 1.0,
+            COSTATE.. => {
+                if let Some(c) = controller {
+                    let k = j - COSTATE;
+                    feedforward = c.costate_force.column(k).into();
+                    // ġ = −A_clᵀ·g.
+                    for i in 0..8 {
+                        f[(COSTATE + i, j)] = -c.closed_loop[(k, i)];
+                    }
+                }
+            }
             _ => {}
         }
         let v = relative_velocity(car, mech.as_slice());
         let (demand, c) = match law {
             LinearLaw::Passive => (Forces::zeros(), [0.0; 2]),
-            LinearLaw::Feedback(k) => {
-                (feedforward - k * car.relative_state(&mech, &road), [0.0; 2])
-            }
+            LinearLaw::Feedback(k) => (
+                feedforward - k.gain * car.relative_state(&mech, &road),
+                [0.0; 2],
+            ),
             LinearLaw::SemiActive(k, c, _) => {
-                (feedforward - k * car.relative_state(&mech, &road), c)
+                (feedforward - k.gain * car.relative_state(&mech, &road), c)
             }
         };
         let u = match law {
@@ -424,7 +488,10 @@ fn generator(
             check[(4 + i, j)] = demand[i] + c[0] * v[i];
             check[(6 + i, j)] = demand[i] + c[1] * v[i];
         }
-        if !(WK..ROAD_HEIGHT).contains(&j) && j != MOMENT_RATE {
+        if !(WK..ROAD_HEIGHT).contains(&j)
+            && j != MOMENT_RATE
+            && (j < COSTATE || controller.is_some())
+        {
             let d = car.derivative(&mech, &u, &road, moment);
             for i in 0..8 {
                 f[(i, j)] = d[i];
@@ -455,11 +522,11 @@ fn generator(
 /// are shared, each node only scales them. Summed until the term of the longest τ is below
 /// [`TAYLOR_TOLERANCE`] of every entry's largest term (τ ≤ 1 ms: see [`TAYLOR_LONGEST`] for the
 /// digits the growing terms cost, 2 at worst); 60 terms at most, far more than 1 ms needs.
-fn rows_at(
-    f: &Transition,
-    c: SMatrix<f64, 4, AUGMENTED>,
+fn rows_at<const N: usize>(
+    f: &SMatrix<f64, N, N>,
+    c: SMatrix<f64, 4, N>,
     taus: &[f64; 5],
-) -> [SMatrix<f64, 4, AUGMENTED>; 5] {
+) -> [SMatrix<f64, 4, N>; 5] {
     let longest = taus.iter().fold(0.0, |m: f64, t| m.max(*t));
     let mut sums = [c; 5];
     if longest <= 0.0 {
@@ -485,6 +552,16 @@ fn rows_at(
         }
     }
     sums
+}
+
+/// e^{F·τ} of an F whose states from [`BASE`] on neither move nor move the others (their rows
+/// and columns are 0): the exponential of the leading block, the identity after it.
+fn exp_of_base(f: &Transition, tau: f64) -> Transition {
+    let block: SMatrix<f64, BASE, BASE> = f.fixed_view::<BASE, BASE>(0, 0).into_owned() * tau;
+    let mut out = Transition::identity();
+    out.fixed_view_mut::<BASE, BASE>(0, 0)
+        .copy_from(&block.exp());
+    out
 }
 
 /// Longest gap between two checked points of a sub-interval, as a fraction of it: its start,
@@ -610,14 +687,26 @@ impl Discretisation {
         let d = self;
         let sub = key.0 / key.2 as f64;
         let (f, heave, weighted, check) = generator(car, wk, law);
-        let full = (f * sub).exp();
+        // A passive car has no costate: its e^{Fτ} is that of the first BASE states (the
+        // rest stays the identity), at (24/32)³ of the work.
+        let passive = matches!(law, LinearLaw::Passive);
+        let full = if passive {
+            exp_of_base(&f, sub)
+        } else {
+            (f * sub).exp()
+        };
         d.sub = sub;
         for (j, column) in d.generator.iter_mut().enumerate() {
-            for i in 0..AUGMENTED {
+            for i in 0..BASE {
                 column[i] = f[(i, j)];
             }
-            column[AUGMENTED] = heave[j];
-            column[AUGMENTED + 1] = weighted[j];
+            column[TAYLOR_HEAVE] = heave[j];
+            column[TAYLOR_WEIGHTED] = weighted[j];
+            column[TAYLOR_DEMAND] = check[(0, j)];
+            column[TAYLOR_DEMAND + 1] = check[(1, j)];
+            for i in 0..8 {
+                column[TAYLOR_COSTATE + i] = f[(COSTATE + i, j)];
+            }
         }
         d.check = check;
         let end_demand = check.fixed_rows::<2>(0) * full;
@@ -634,7 +723,17 @@ impl Discretisation {
             rows.set_row(1, &weighted.transpose());
             rows.fixed_rows_mut::<2>(2)
                 .copy_from(&check.fixed_rows::<2>(0));
-            rows_at(&f, rows, &taus)
+            if passive {
+                let head = rows.fixed_columns::<BASE>(0).into_owned();
+                let f_head = f.fixed_view::<BASE, BASE>(0, 0).into_owned();
+                rows_at(&f_head, head, &taus).map(|r| {
+                    let mut out = SMatrix::<f64, 4, AUGMENTED>::zeros();
+                    out.fixed_columns_mut::<BASE>(0).copy_from(&r);
+                    out
+                })
+            } else {
+                rows_at(&f, rows, &taus)
+            }
         };
         for (i, &tau) in taus.iter().enumerate() {
             let rows = if switching {
@@ -662,6 +761,9 @@ impl Discretisation {
             for i in 0..ROAD_HEIGHT {
                 column[i] = full[(i, j)];
             }
+            for i in 0..8 {
+                column[COSTATE_AT + i] = full[(COSTATE + i, j)];
+            }
             column[DEMAND_AT + 10] = end_demand[(0, j)];
             column[DEMAND_AT + 11] = end_demand[(1, j)];
         }
@@ -678,8 +780,9 @@ impl Discretisation {
 impl ExactStepper {
     /// One exact step of `h` s at constant `speed` under `law` from mechanical state `mech`
     /// and Wk state `wk_state`, with road heights and rates `road` constant-rate over the whole
-    /// step (no breakpoint crossed), the pitch moment `moment[0]` + `moment[1]`·t and a
-    /// constant feed-forward `feedforward` (N). None when the step is not linear: the demand
+    /// step (no breakpoint crossed), the pitch moment `moment[0]` + `moment[1]`·t, the
+    /// feed-forward's constant window-end forces `feedforward` (N) and its costate `costate`
+    /// (no breakpoint enters or leaves a window). None when the step is not linear: the demand
     /// reaches FORCE_MARGIN·`force_limit` at a checked point, or (semi-active) a corner's
     /// region is not the same, with a margin, at every checked point.
     #[allow(clippy::too_many_arguments)]
@@ -695,9 +798,11 @@ impl ExactStepper {
         road: &RoadInput,
         moment: [f64; 2],
         feedforward: [f64; 2],
+        costate: &[f64; 8],
         force_limit: f64,
     ) -> Option<ExactStep> {
         let mut z = [0.0; AUGMENTED];
+        z[COSTATE..].copy_from_slice(costate);
         z[..8].copy_from_slice(mech);
         z[WK..WK + WK_STATES].copy_from_slice(wk_state);
         z[ROAD_HEIGHT] = road.height[0];
@@ -718,6 +823,7 @@ impl ExactStepper {
                 energy: 0.0,
                 weighted_energy: 0.0,
                 weighted_dose: 0.0,
+                costate: [0.0; 8],
             });
         }
         let law = match law {
@@ -727,7 +833,8 @@ impl ExactStepper {
                     return None;
                 }
                 let xr = car.relative_state(&MechState::from(*mech), road);
-                let demand = Forces::from(feedforward) - k * xr;
+                let g = SVector::<f64, 8>::from(*costate);
+                let demand = Forces::from(feedforward) + k.costate_force * g - k.gain * xr;
                 let v = relative_velocity(car, mech);
                 let regions = [0, 1].map(|i| region(demand[i], v[i], c[0], c[1]));
                 LinearLaw::SemiActive(k, c, regions)
@@ -740,6 +847,7 @@ impl ExactStepper {
         let bound = FORCE_MARGIN * force_limit;
         let within = |u: &[f64]| u.iter().all(|f| f.abs() <= bound);
         let mut sums = [0.0; 3];
+        let carried = costate.iter().any(|&g| g != 0.0);
         match law {
             LinearLaw::Passive => d.propagate(parts, &mut z, &mut sums, self.fma),
             LinearLaw::Feedback(_) => {
@@ -748,12 +856,20 @@ impl ExactStepper {
                     return None;
                 }
                 for _ in 0..parts {
-                    let acc = combine::<FUSED>(&d.fused, &z, self.fma);
                     // The demands at the nodes and at the end; the end is the next start.
-                    if !within(&acc[DEMAND_AT..]) {
-                        return None;
+                    if carried {
+                        let acc = combine::<FUSED, AUGMENTED>(&d.fused, &z, self.fma);
+                        if !within(&acc[DEMAND_AT..CHECKED]) {
+                            return None;
+                        }
+                        d.advance(&acc, &mut z, &mut sums);
+                    } else {
+                        let acc = combine::<CHECKED, BASE>(&d.fused, &z, self.fma);
+                        if !within(&acc[DEMAND_AT..]) {
+                            return None;
+                        }
+                        d.advance(&acc, &mut z, &mut sums);
                     }
-                    d.advance(&acc, &mut z, &mut sums);
                 }
             }
             LinearLaw::SemiActive(..) => {
@@ -779,8 +895,13 @@ impl ExactStepper {
                     if !d.check_rows.iter().all(|rows| clear(rows * zv, &margin)) {
                         return None;
                     }
-                    let acc = combine::<UNCHECKED>(&d.fused, &z, self.fma);
-                    d.advance(&acc, &mut z, &mut sums);
+                    if carried {
+                        let acc = combine::<FUSED, AUGMENTED>(&d.fused, &z, self.fma);
+                        d.advance(&acc, &mut z, &mut sums);
+                    } else {
+                        let acc = combine::<UNCHECKED, BASE>(&d.fused, &z, self.fma);
+                        d.advance(&acc, &mut z, &mut sums);
+                    }
                     zv = Augmented::from(z);
                     // The end against this sub-interval's margin, then its own for the next.
                     if !clear(d.check * zv, &margin) {
@@ -799,31 +920,47 @@ impl ExactStepper {
 }
 
 impl ExactStepper {
-    /// One exact passive step of `h` s at constant `speed` across road breakpoints: the
-    /// `pieces` (sorted by start, the first at 0) each hold a road of constant rates until
-    /// the next one. A piece whose length has a cached e^{Fτ} (the 1 mm segments of the
-    /// paper bump all have one length at one speed) is propagated by it; the others (the
-    /// partial pieces at the step's ends) by the Taylor series of e^{Fτ}·z, summed to
-    /// rounding. ∫z̈², ∫a_w², ∫a_w⁴ by 5-point Gauss–Legendre on every piece, where they are
-    /// smooth. None (RK4 then) when a Taylor series does not converge.
+    /// One exact step of `h` s at constant `speed` across road breakpoints, passive or under
+    /// the preview LQR (`law`): the `pieces` (sorted by start, the first at 0) each hold a
+    /// road of constant rates, the feed-forward's window-end forces and the jump of the preview
+    /// costate at their start, until the next one; `costate` is g at the step's start. A piece
+    /// whose length has a cached e^{Fτ} (the 1 mm segments of the paper bump all have one
+    /// length at one speed) is propagated by it; the others (the partial pieces at the step's
+    /// ends) by the Taylor series of e^{Fτ}·z, summed to rounding. ∫z̈², ∫a_w², ∫a_w⁴ by
+    /// 5-point Gauss–Legendre on every piece, where they are smooth. None (RK4 then) when a
+    /// Taylor series does not converge or the demand reaches FORCE_MARGIN·`force_limit` at a
+    /// checked point (each piece's start, Gauss nodes and end).
     #[allow(clippy::too_many_arguments)]
-    pub fn passive_pieces(
+    pub fn pieces(
         &mut self,
         car: &HalfCar,
         wk: &WeightingFilter,
+        law: LinearLaw,
         h: f64,
         speed: f64,
         mech: &[f64; 8],
         wk_state: &[f64; WK_STATES],
         pieces: &[Piece],
         moment: [f64; 2],
+        costate: &[f64; 8],
+        force_limit: f64,
     ) -> Option<ExactStep> {
-        let law = LinearLaw::Passive;
+        let checked = match law {
+            LinearLaw::Passive => false,
+            LinearLaw::Feedback(_) => true,
+            LinearLaw::SemiActive(..) => return None,
+        };
+        let bound = FORCE_MARGIN * force_limit;
+        let within = |u: &[f64]| u.iter().all(|f| f.abs() <= bound);
         let mut z = [0.0; AUGMENTED];
         z[..8].copy_from_slice(mech);
         z[WK..WK + WK_STATES].copy_from_slice(wk_state);
+        z[COSTATE..].copy_from_slice(costate);
         let mut sums = [0.0; 3];
         for (k, piece) in pieces.iter().enumerate() {
+            for (g, jump) in z[COSTATE..].iter_mut().zip(&piece.jump) {
+                *g += jump;
+            }
             let end = pieces.get(k + 1).map_or(h, |p| p.start);
             let length = end - piece.start;
             if length <= 0.0 {
@@ -834,6 +971,7 @@ impl ExactStepper {
             z[ROAD_RATE..ROAD_RATE + 2].copy_from_slice(&piece.road.rate);
             z[MOMENT] = moment[0] + moment[1] * piece.start;
             z[MOMENT_RATE] = moment[1];
+            z[FEEDFORWARD..COSTATE].copy_from_slice(&piece.feedforward);
             // Both ends on breakpoints: a whole segment, whose length recurs.
             let between = k > 0 && k + 1 < pieces.len();
             let key = key(law, length, speed);
@@ -850,13 +988,35 @@ impl ExactStepper {
                 }
             };
             match slot {
+                Some(slot) if checked => {
+                    let d = &self.slots[slot];
+                    let start = d.check.fixed_rows::<2>(0) * Augmented::from(z);
+                    if !within(start.as_slice()) {
+                        return None;
+                    }
+                    for _ in 0..key.2 {
+                        let acc = combine::<FUSED, AUGMENTED>(&d.fused, &z, self.fma);
+                        if !within(&acc[DEMAND_AT..CHECKED]) {
+                            return None;
+                        }
+                        d.advance(&acc, &mut z, &mut sums);
+                    }
+                }
                 Some(slot) => self.slots[slot].propagate(key.2, &mut z, &mut sums, self.fma),
                 None => {
-                    // Any passive slot at this speed holds F (it does not depend on h).
+                    // Any slot of this law at this speed holds F (it does not depend on h).
                     let slot = self.prepare(car, wk, law, h, speed);
                     let parts = super::solver::substeps(length, TAYLOR_LONGEST);
                     for _ in 0..parts {
-                        self.taylor(slot, length / parts as f64, &mut z, &mut sums)?;
+                        let piece = length / parts as f64;
+                        let demands = if checked {
+                            self.taylor::<TAYLOR_ROWS, AUGMENTED>(slot, piece, &mut z, &mut sums)?
+                        } else {
+                            self.taylor::<TAYLOR_PASSIVE, BASE>(slot, piece, &mut z, &mut sums)?
+                        };
+                        if checked && !within(&demands) {
+                            return None;
+                        }
                     }
                 }
             }
@@ -866,35 +1026,52 @@ impl ExactStepper {
     }
 
     /// Moves `z` over `length` s by the Taylor series Σ (length·F)^n·z/n! of the generator in
-    /// `slot`, adding the piece's comfort integrals to `sums` from the series of z̈ and a_w
-    /// at the Gauss nodes. None when the series has not converged in [`TAYLOR_TERMS`].
-    fn taylor(
+    /// `slot` (its first `R` rows on the first `C` states: without or with the costate and the
+    /// demands), adding the piece's comfort integrals to `sums` from the series of z̈ and a_w
+    /// at the Gauss nodes. Returns the demands (N, [front, rear]) at the piece's start, its
+    /// Gauss nodes and its end (zeros without them). None when the series has not converged
+    /// in [`TAYLOR_TERMS`].
+    fn taylor<const R: usize, const C: usize>(
         &self,
         slot: usize,
         length: f64,
         z: &mut [f64; AUGMENTED],
         sums: &mut [f64; 3],
-    ) -> Option<()> {
+    ) -> Option<[f64; 14]> {
         let g = &self.slots[slot].generator;
         let mut term = *z;
         let mut largest = term.map(f64::abs);
-        // Coefficients of z̈(θ·length) and a_w(θ·length) as polynomials in θ.
+        // Coefficients of z̈, a_w and the demands at θ·length as polynomials in θ.
         let mut heave = [0.0; TAYLOR_TERMS];
         let mut weighted = [0.0; TAYLOR_TERMS];
+        let mut demand = [[0.0; TAYLOR_TERMS]; 2];
+        let with_costate = R > TAYLOR_COSTATE;
         let mut used = 0;
         for n in 0..TAYLOR_TERMS {
-            let acc = combine::<TAYLOR_ROWS>(g, &term, self.fma);
-            heave[n] = acc[AUGMENTED];
-            weighted[n] = acc[AUGMENTED + 1];
+            let acc = combine::<R, C>(g, &term, self.fma);
+            heave[n] = acc[TAYLOR_HEAVE];
+            weighted[n] = acc[TAYLOR_WEIGHTED];
+            if let Some(d) = acc.get(TAYLOR_DEMAND..TAYLOR_DEMAND + 2) {
+                demand[0][n] = d[0];
+                demand[1][n] = d[1];
+            }
             used = n + 1;
             let scale = length / (n + 1) as f64;
             let mut negligible = true;
-            for i in 0..AUGMENTED {
-                let t = acc[i] * scale;
+            let mut add = |i: usize, rate: f64| {
+                let t = rate * scale;
                 term[i] = t;
                 z[i] += t;
                 largest[i] = largest[i].max(t.abs());
                 negligible &= t.abs() <= TAYLOR_TOLERANCE * largest[i];
+            };
+            for (i, &rate) in acc[..BASE].iter().enumerate() {
+                add(i, rate);
+            }
+            if with_costate {
+                for i in 0..8 {
+                    add(COSTATE + i, acc[TAYLOR_COSTATE + i]);
+                }
             }
             if negligible {
                 break;
@@ -904,7 +1081,8 @@ impl ExactStepper {
             }
         }
         let at = |c: &[f64], theta: f64| c[..used].iter().rev().fold(0.0, |p, &x| p * theta + x);
-        for (x, w) in GAUSS_NODES.iter().zip(GAUSS_WEIGHTS) {
+        let mut demands = [0.0; 14];
+        for (k, (x, w)) in GAUSS_NODES.iter().zip(GAUSS_WEIGHTS).enumerate() {
             let theta = 0.5 * (1.0 + x);
             let zdd = at(&heave, theta);
             let aw = at(&weighted, theta);
@@ -913,8 +1091,18 @@ impl ExactStepper {
             sums[0] += weight * zdd * zdd;
             sums[1] += weight * aw2;
             sums[2] += weight * aw2 * aw2;
+            if with_costate {
+                demands[2 * k] = at(&demand[0], theta);
+                demands[2 * k + 1] = at(&demand[1], theta);
+            }
         }
-        Some(())
+        if with_costate {
+            demands[10] = demand[0][0];
+            demands[11] = demand[1][0];
+            demands[12] = at(&demand[0], 1.0);
+            demands[13] = at(&demand[1], 1.0);
+        }
+        Some(demands)
     }
 }
 
@@ -924,7 +1112,7 @@ impl Discretisation {
     #[inline(always)]
     fn propagate(&self, parts: usize, z: &mut [f64; AUGMENTED], sums: &mut [f64; 3], fma: bool) {
         for _ in 0..parts {
-            let acc = combine::<UNCHECKED>(&self.fused, z, fma);
+            let acc = combine::<UNCHECKED, BASE>(&self.fused, z, fma);
             self.advance(&acc, z, sums);
         }
     }
@@ -942,6 +1130,9 @@ impl Discretisation {
             sums[2] += self.weights[i] * aw2 * aw2;
         }
         z[..ROAD_HEIGHT].copy_from_slice(&acc[..ROAD_HEIGHT]);
+        if let Some(g) = acc.get(COSTATE_AT..FUSED) {
+            z[COSTATE..].copy_from_slice(g);
+        }
         // Affine road heights and pitch moment, constant rates and feed-forward.
         z[ROAD_HEIGHT] += z[ROAD_RATE] * self.sub;
         z[ROAD_HEIGHT + 1] += z[ROAD_RATE + 1] * self.sub;
