@@ -133,6 +133,8 @@ struct Plant {
     /// The road segments the wheels [front, rear] were last found on (a cache for
     /// [`road_ahead_near`], checked at every use).
     road_hints: [usize; 2],
+    /// The same for the preview lines [windows' far end, front wheel, rear wheel].
+    window_hints: [usize; 3],
     controller: Option<PreviewController>,
     /// Speed (m/s) the controller's preview kernel was last prepared for; NaN = not prepared.
     preview_speed: f64,
@@ -178,6 +180,7 @@ impl Plant {
             external: ExternalRoad::default().at(0.0),
             rough: None,
             road_hints: [0; 2],
+            window_hints: [0; 3],
             controller: None,
             preview_speed: f64::NAN,
             static_loads: vehicle.static_tire_loads(),
@@ -322,7 +325,17 @@ impl Plant {
             // do_step has put the inputs at the step's start here.
             let road = self.external;
             let e = self.exact.step(
-                &self.car, &self.wk, law, h, speed, &mech, &wk, &road, moment, [0.0; 2], &[0.0; 8],
+                &self.car,
+                &self.wk,
+                law,
+                h,
+                speed,
+                &mech,
+                &wk,
+                &road,
+                moment,
+                [0.0; 2],
+                &mut [0.0; 8],
                 limit,
             )?;
             return Some(exact_result(x, &e, travel));
@@ -363,7 +376,7 @@ impl Plant {
             &road,
             moment,
             feedforward,
-            &[0.0; 8],
+            &mut [0.0; 8],
             limit,
         )?;
         Some(exact_result(x, &e, travel))
@@ -465,7 +478,7 @@ impl Plant {
             &wk,
             &self.pieces[..=n],
             moment,
-            &[0.0; 8],
+            &mut [0.0; 8],
             f64::INFINITY,
         )?;
         Some(exact_result(x, &e, travel))
@@ -982,7 +995,12 @@ impl HalfCarModel {
     }
 
     fn state(&self) -> [f64; N_STATES] {
-        STATE_SLOTS.map(|s| self.reals[s])
+        // A plain gather: `STATE_SLOTS.map` compiled to a 140-instruction fallible map.
+        let mut x = [0.0; N_STATES];
+        for (xi, &s) in x.iter_mut().zip(&STATE_SLOTS) {
+            *xi = self.reals.get(s).copied().unwrap_or(f64::NAN);
+        }
+        x
     }
 
     fn refresh_outputs(&mut self) {

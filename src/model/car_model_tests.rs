@@ -1188,7 +1188,7 @@ fn the_preview_costate_carries_the_feed_forward_across_the_bump() {
         };
         let controller = m.plant.controller.as_ref().unwrap();
         let force = controller.costate_maps().0;
-        let ends_u = ends.end_terms(&m.plant.road, c.front);
+        let ends_u = ends.end_terms(&m.plant.road, c.front, &mut [0; 3]);
         let expected = table.feedforward(&m.plant.road, c.front);
         let scratch = ends.costate_at(controller, &m.plant.road, c.front);
         let u = force * SVector::<f64, 8>::from(c.g);

@@ -88,17 +88,28 @@ impl CostateEnds {
 
     /// The window-end part of u_ff (N, [front, rear]) with the front wheel at `front` (m):
     /// the slopes just ahead of the far end and of each wheel, as the road lookup sees them.
-    pub fn end_terms(&self, road: &Road, front: f64) -> [f64; 2] {
-        let slope = |x: f64| road.height_and_slope(x + LOOKAHEAD).1;
-        let far = slope(front + self.window[0]);
+    /// `hints` are the segments [far end, front, rear] were last found on (updated).
+    pub fn end_terms(&self, road: &Road, front: f64, hints: &mut [usize; 3]) -> [f64; 2] {
+        let slope = |x: f64, hint: &mut usize| match road.segment_index_near(x + LOOKAHEAD, *hint) {
+            Some(k) => {
+                *hint = k;
+                road.slopes().get(k).copied().unwrap_or(0.0)
+            }
+            None => road.height_and_slope(x + LOOKAHEAD).1,
+        };
+        let [far_hint, front_hint, rear_hint] = hints;
+        let far = slope(front + self.window[0], far_hint);
+        let near = [
+            slope(front - self.offset[0], front_hint),
+            slope(front - self.offset[1], rear_hint),
+        ];
         let mut u = [0.0; 2];
-        for ch in 0..2 {
+        for (ch, slope) in near.into_iter().enumerate() {
             if self.window[ch] <= 0.0 {
                 continue;
             }
-            let near = slope(front - self.offset[ch]);
             for (i, ui) in u.iter_mut().enumerate() {
-                *ui += far * self.kint_end[ch][i] - near * self.kint_start[ch][i];
+                *ui += far * self.kint_end[ch][i] - slope * self.kint_start[ch][i];
             }
         }
         u

@@ -14,16 +14,30 @@ use crate::model::comfort::WK_STATES;
 use crate::model::halfcar::RoadInput;
 use crate::model::preview_costate::{Costate, CostateEnds, LOOKAHEAD};
 use crate::model::stepper::{self, LinearLaw};
+use nalgebra::SVector;
 
 /// Most breakpoint crossings (all lines together) one stretch collects: each may start a
 /// piece. A stretch with more is halved.
 const MAX_EVENTS: usize = stepper::MAX_PIECES - 1;
 
-/// The crossings of one stretch: when (s after its start) and the costate's jump.
+/// The crossings of one stretch: when (s after its start), the slope change and the line
+/// (0 front wheel, 1 rear wheel, 2 the windows' far end). Compact: it is zeroed per step.
 struct Events {
     time: [f64; MAX_EVENTS],
-    jump: [[f64; 8]; MAX_EVENTS],
+    change: [f64; MAX_EVENTS],
+    line: [u8; MAX_EVENTS],
     n: usize,
+}
+
+impl Events {
+    /// The costate's jump at crossing `k` (see [`CostateEnds`]).
+    fn jump(&self, k: usize, ends: &CostateEnds) -> SVector<f64, 8> {
+        let c = self.change[k];
+        match self.line[k] {
+            line @ (0 | 1) => ends.leave[line as usize] * c,
+            _ => -(ends.enter[0] + ends.enter[1]) * c,
+        }
+    }
 }
 
 impl Plant {
@@ -122,7 +136,8 @@ impl Plant {
     fn events_in(&self, distance: f64, h: f64, speed: f64, ends: &CostateEnds) -> Option<Events> {
         let mut ev = Events {
             time: [0.0; MAX_EVENTS],
-            jump: [[0.0; 8]; MAX_EVENTS],
+            change: [0.0; MAX_EVENTS],
+            line: [0; MAX_EVENTS],
             n: 0,
         };
         let (p0, p1) = (
@@ -131,7 +146,6 @@ impl Plant {
         );
         let d = self.road.distances();
         let changes = self.road.slope_changes();
-        let enter = ends.enter[0] + ends.enter[1];
         for (line, offset) in [-ends.offset[0], -ends.offset[1], ends.window[0]]
             .into_iter()
             .enumerate()
@@ -149,12 +163,8 @@ impl Plant {
                     return None;
                 }
                 ev.time[n] = ((d[j] - lo) / speed).clamp(0.0, h);
-                let jump = if line < 2 {
-                    ends.leave[line] * c
-                } else {
-                    -enter * c
-                };
-                ev.jump[n].copy_from_slice(jump.as_slice());
+                ev.change[n] = c;
+                ev.line[n] = line as u8;
                 ev.n += 1;
             }
         }
@@ -163,7 +173,8 @@ impl Plant {
             let mut k = i;
             while k > 0 && ev.time[k - 1] > ev.time[k] {
                 ev.time.swap(k - 1, k);
-                ev.jump.swap(k - 1, k);
+                ev.change.swap(k - 1, k);
+                ev.line.swap(k - 1, k);
                 k -= 1;
             }
         }
@@ -176,7 +187,7 @@ impl Plant {
         &mut self,
         x: &[f64; N_STATES],
         span: Span,
-        g: [f64; 8],
+        mut g: [f64; 8],
         ends: &CostateEnds,
         events: &Events,
     ) -> Option<([f64; N_STATES], [f64; 8])> {
@@ -194,7 +205,7 @@ impl Plant {
                 road.height[i] = y;
                 road.rate[i] = speed * slope;
             }
-            let feedforward = ends.end_terms(&self.road, front);
+            let feedforward = ends.end_terms(&self.road, front, &mut self.window_hints);
             self.exact.step(
                 &self.car,
                 &self.wk,
@@ -206,7 +217,7 @@ impl Plant {
                 &road,
                 moment,
                 feedforward,
-                &g,
+                &mut g,
                 limit,
             )?
         } else {
@@ -230,7 +241,8 @@ impl Plant {
                 }
                 // Crossings at one moment add up; those at the start go to the first piece,
                 // those at the end to an empty last one (its jump still counts).
-                for (a, b) in pieces[n - 1].jump.iter_mut().zip(&events.jump[k]) {
+                let jump = events.jump(k, ends);
+                for (a, b) in pieces[n - 1].jump.iter_mut().zip(jump.iter()) {
                     *a += b;
                 }
             }
@@ -246,7 +258,8 @@ impl Plant {
                     pieces[k].road.height[i] = y - slope * speed * (middle - start);
                     pieces[k].road.rate[i] = speed * slope;
                 }
-                pieces[k].feedforward = ends.end_terms(&self.road, front + speed * middle);
+                pieces[k].feedforward =
+                    ends.end_terms(&self.road, front + speed * middle, &mut self.window_hints);
             }
             self.exact.pieces(
                 &self.car,
@@ -258,11 +271,11 @@ impl Plant {
                 &wk,
                 &self.pieces[..n],
                 moment,
-                &g,
+                &mut g,
                 limit,
             )?
         };
-        Some((exact_result(x, &e, travel), e.costate))
+        Some((exact_result(x, &e, travel), g))
     }
 
     /// The costate alone from the front wheel at `start_position + distance` over `h` s at
@@ -286,11 +299,11 @@ impl Plant {
             return self.costate_through(distance + speed * half, half, speed, g, ends, depth + 1);
         };
         let c = self.controller.as_ref()?;
-        let mut g = nalgebra::SVector::<f64, 8>::from(g);
+        let mut g = SVector::<f64, 8>::from(g);
         let mut t = 0.0;
         for k in 0..events.n {
             g = ends.propagate(c, &g, events.time[k] - t);
-            g += nalgebra::SVector::<f64, 8>::from(events.jump[k]);
+            g += events.jump(k, ends);
             t = events.time[k];
         }
         Some(ends.propagate(c, &g, h - t).into())

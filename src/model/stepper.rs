@@ -152,6 +152,18 @@ fn combine<const R: usize, const C: usize>(
     combine_portable::<R, C>(columns, z)
 }
 
+/// [`combine`] over the first [`BASE`] columns, or only the moving states' where the inputs
+/// are all 0 (a level road without pitch moment or feed-forward: most of a drive), a third
+/// fewer multiply-adds.
+#[inline(always)]
+fn combine_base<const R: usize>(columns: &Fused, z: &[f64; AUGMENTED], fma: bool) -> [f64; R] {
+    if z[ROAD_HEIGHT..BASE].iter().all(|&v| v == 0.0) {
+        combine::<R, ROAD_HEIGHT>(columns, z, fma)
+    } else {
+        combine::<R, BASE>(columns, z, fma)
+    }
+}
+
 /// [`combine`] with AVX2 and FMA: the C columns are C runs of vfmadd over the rows, a
 /// quarter of the SSE2 instructions. A fused multiply-add rounds once where mul + add rounds
 /// twice: the two paths agree to the last bit or two, far below the model's accuracy.
@@ -385,8 +397,8 @@ pub struct Piece {
     pub jump: [f64; 8],
 }
 
-/// The end of one exact step: the mechanical and Wk states, the three comfort increments and
-/// the preview costate.
+/// The end of one exact step: the mechanical and Wk states and the three comfort increments
+/// (the preview costate goes back through the caller's array).
 #[derive(Debug, Clone, Copy)]
 pub struct ExactStep {
     /// `[z, θ, zu1, zu2, ż, θ̇, żu1, żu2]` at the end.
@@ -397,8 +409,6 @@ pub struct ExactStep {
     pub energy: f64,
     pub weighted_energy: f64,
     pub weighted_dose: f64,
-    /// The preview costate g at the end (see [`super::preview_costate`]).
-    pub costate: [f64; 8],
 }
 
 impl ExactStep {
@@ -410,7 +420,6 @@ impl ExactStep {
             energy: sums[0],
             weighted_energy: sums[1],
             weighted_dose: sums[2],
-            costate: std::array::from_fn(|i| z[COSTATE + i]),
         }
     }
 }
@@ -522,11 +531,11 @@ fn generator(
 /// are shared, each node only scales them. Summed until the term of the longest τ is below
 /// [`TAYLOR_TOLERANCE`] of every entry's largest term (τ ≤ 1 ms: see [`TAYLOR_LONGEST`] for the
 /// digits the growing terms cost, 2 at worst); 60 terms at most, far more than 1 ms needs.
-fn rows_at<const N: usize>(
+fn rows_at<const R: usize, const N: usize>(
     f: &SMatrix<f64, N, N>,
-    c: SMatrix<f64, 4, N>,
+    c: SMatrix<f64, R, N>,
     taus: &[f64; 5],
-) -> [SMatrix<f64, 4, N>; 5] {
+) -> [SMatrix<f64, R, N>; 5] {
     let longest = taus.iter().fold(0.0, |m: f64, t| m.max(*t));
     let mut sums = [c; 5];
     if longest <= 0.0 {
@@ -571,18 +580,16 @@ const CHECK_GAP: f64 = 0.27;
 /// The bending bound of the switching functions s = S·z over a sub-interval: a function with
 /// the same sign and |s| > M at two checked points Δt apart cannot reach 0 between them if
 /// M ≥ max|s̈|·Δt²/8. s̈ = S·F²·e^{Fτ}·z0, so |s̈| ≤ Σ_j |(S·F²·e^{Fτ})_j|·|z0_j|; the row
-/// maxima are taken over the checked points and doubled for the stretches between them
-/// (the rows are sums of the car's modes and vary by far less than 2× over 0.27 ms).
-fn switching_margins(
-    f: &Transition,
-    check: &Checks,
-    phis: &[Transition],
+/// maxima are taken over the checked points (`bending`: S·F²·e^{Fτ} at each) and doubled for
+/// the stretches between them (the rows are sums of the car's modes and vary by far less than
+/// 2× over 0.27 ms).
+fn switching_margins<'a>(
+    bending: impl Iterator<Item = &'a SMatrix<f64, 6, AUGMENTED>>,
     gap: f64,
 ) -> SMatrix<f64, 6, AUGMENTED> {
-    let rows = check.fixed_rows::<6>(2) * f * f;
     let mut bend = SMatrix::<f64, 6, AUGMENTED>::zeros();
-    for phi in phis {
-        bend = bend.zip_map(&(rows * phi), |a, b| a.max(b.abs()));
+    for rows in bending {
+        bend = bend.zip_map(rows, |a, b| a.max(b.abs()));
     }
     bend * (2.0 * gap * gap / 8.0)
 }
@@ -711,44 +718,39 @@ impl Discretisation {
         d.check = check;
         let end_demand = check.fixed_rows::<2>(0) * full;
         let switching = matches!(law, LinearLaw::SemiActive(..));
-        let mut phis = [Transition::identity(); 7];
         let taus = GAUSS_NODES.map(|x| 0.5 * sub * (1.0 + x));
-        // The semi-active bending bound needs e^{Fτ} itself; the other laws need only four
-        // rows of it, c·e^{Fτ}, by one shared series for all five nodes.
-        let series = if switching {
-            [SMatrix::zeros(); 5]
+        // Only rows of e^{Fτ} at the nodes are needed, c·e^{Fτ}, by one shared series for
+        // all five nodes: z̈, a_w and the demands, and for the semi-active law the checked
+        // signals and the bending rows S·F² of its switching functions.
+        let mut rows = SMatrix::<f64, 16, AUGMENTED>::zeros();
+        rows.set_row(0, &heave.transpose());
+        rows.set_row(1, &weighted.transpose());
+        rows.fixed_rows_mut::<8>(2).copy_from(&check);
+        let bending = if switching {
+            check.fixed_rows::<6>(2) * f * f
         } else {
-            let mut rows = SMatrix::<f64, 4, AUGMENTED>::zeros();
-            rows.set_row(0, &heave.transpose());
-            rows.set_row(1, &weighted.transpose());
-            rows.fixed_rows_mut::<2>(2)
-                .copy_from(&check.fixed_rows::<2>(0));
-            if passive {
-                let head = rows.fixed_columns::<BASE>(0).into_owned();
-                let f_head = f.fixed_view::<BASE, BASE>(0, 0).into_owned();
-                rows_at(&f_head, head, &taus).map(|r| {
-                    let mut out = SMatrix::<f64, 4, AUGMENTED>::zeros();
-                    out.fixed_columns_mut::<BASE>(0).copy_from(&r);
-                    out
-                })
-            } else {
-                rows_at(&f, rows, &taus)
-            }
+            SMatrix::zeros()
         };
-        for (i, &tau) in taus.iter().enumerate() {
-            let rows = if switching {
-                let phi = (f * tau).exp();
-                d.check_rows[i] = check * phi;
-                phis[i + 1] = phi;
-                let mut rows = SMatrix::<f64, 4, AUGMENTED>::zeros();
-                rows.set_row(0, &(heave.transpose() * phi));
-                rows.set_row(1, &(weighted.transpose() * phi));
-                rows.fixed_rows_mut::<2>(2)
-                    .copy_from(&d.check_rows[i].fixed_rows::<2>(0));
-                rows
-            } else {
-                series[i]
-            };
+        rows.fixed_rows_mut::<6>(10).copy_from(&bending);
+        let series = if passive {
+            let head = rows.fixed_view::<4, BASE>(0, 0).into_owned();
+            let f_head = f.fixed_view::<BASE, BASE>(0, 0).into_owned();
+            rows_at(&f_head, head, &taus).map(|r| {
+                let mut out = SMatrix::<f64, 16, AUGMENTED>::zeros();
+                out.fixed_view_mut::<4, BASE>(0, 0).copy_from(&r);
+                out
+            })
+        } else if switching {
+            rows_at(&f, rows, &taus)
+        } else {
+            rows_at(&f, rows.fixed_rows::<4>(0).into_owned(), &taus).map(|r| {
+                let mut out = SMatrix::<f64, 16, AUGMENTED>::zeros();
+                out.fixed_rows_mut::<4>(0).copy_from(&r);
+                out
+            })
+        };
+        for (i, rows) in series.iter().enumerate() {
+            d.check_rows[i] = rows.fixed_rows::<8>(2).into_owned();
             for (j, column) in d.fused.iter_mut().enumerate() {
                 column[HEAVE_AT + i] = rows[(0, j)];
                 column[WEIGHTED_AT + i] = rows[(1, j)];
@@ -767,9 +769,10 @@ impl Discretisation {
             column[DEMAND_AT + 10] = end_demand[(0, j)];
             column[DEMAND_AT + 11] = end_demand[(1, j)];
         }
-        phis[6] = full;
         d.bend = if switching {
-            switching_margins(&f, &check, &phis, CHECK_GAP * sub)
+            let at_nodes = series.map(|r| r.fixed_rows::<6>(10).into_owned());
+            let ends = [bending, bending * full];
+            switching_margins(at_nodes.iter().chain(&ends), CHECK_GAP * sub)
         } else {
             SMatrix::zeros()
         };
@@ -782,7 +785,7 @@ impl ExactStepper {
     /// and Wk state `wk_state`, with road heights and rates `road` constant-rate over the whole
     /// step (no breakpoint crossed), the pitch moment `moment[0]` + `moment[1]`·t, the
     /// feed-forward's constant window-end forces `feedforward` (N) and its costate `costate`
-    /// (no breakpoint enters or leaves a window). None when the step is not linear: the demand
+    /// (no breakpoint enters or leaves a window; g at the end is written back). None when the step is not linear: the demand
     /// reaches FORCE_MARGIN·`force_limit` at a checked point, or (semi-active) a corner's
     /// region is not the same, with a margin, at every checked point.
     #[allow(clippy::too_many_arguments)]
@@ -798,7 +801,7 @@ impl ExactStepper {
         road: &RoadInput,
         moment: [f64; 2],
         feedforward: [f64; 2],
-        costate: &[f64; 8],
+        costate: &mut [f64; 8],
         force_limit: f64,
     ) -> Option<ExactStep> {
         let mut z = [0.0; AUGMENTED];
@@ -823,7 +826,6 @@ impl ExactStepper {
                 energy: 0.0,
                 weighted_energy: 0.0,
                 weighted_dose: 0.0,
-                costate: [0.0; 8],
             });
         }
         let law = match law {
@@ -864,7 +866,7 @@ impl ExactStepper {
                         }
                         d.advance(&acc, &mut z, &mut sums);
                     } else {
-                        let acc = combine::<CHECKED, BASE>(&d.fused, &z, self.fma);
+                        let acc = combine_base::<CHECKED>(&d.fused, &z, self.fma);
                         if !within(&acc[DEMAND_AT..]) {
                             return None;
                         }
@@ -899,7 +901,7 @@ impl ExactStepper {
                         let acc = combine::<FUSED, AUGMENTED>(&d.fused, &z, self.fma);
                         d.advance(&acc, &mut z, &mut sums);
                     } else {
-                        let acc = combine::<UNCHECKED, BASE>(&d.fused, &z, self.fma);
+                        let acc = combine_base::<UNCHECKED>(&d.fused, &z, self.fma);
                         d.advance(&acc, &mut z, &mut sums);
                     }
                     zv = Augmented::from(z);
@@ -913,6 +915,9 @@ impl ExactStepper {
                     }
                 }
             }
+        }
+        if carried {
+            costate.copy_from_slice(&z[COSTATE..]);
         }
         self.taken += 1;
         Some(ExactStep::from_augmented(&z, sums))
@@ -942,7 +947,7 @@ impl ExactStepper {
         wk_state: &[f64; WK_STATES],
         pieces: &[Piece],
         moment: [f64; 2],
-        costate: &[f64; 8],
+        costate: &mut [f64; 8],
         force_limit: f64,
     ) -> Option<ExactStep> {
         let checked = match law {
@@ -1021,6 +1026,7 @@ impl ExactStepper {
                 }
             }
         }
+        costate.copy_from_slice(&z[COSTATE..]);
         self.taken += 1;
         Some(ExactStep::from_augmented(&z, sums))
     }
@@ -1048,7 +1054,13 @@ impl ExactStepper {
         let with_costate = R > TAYLOR_COSTATE;
         let mut used = 0;
         for n in 0..TAYLOR_TERMS {
-            let acc = combine::<R, C>(g, &term, self.fma);
+            // From the third term on the inputs' part of a term is 0 (they are affine in
+            // time): a passive series skips their columns.
+            let acc = if n >= 2 && C == BASE {
+                combine::<R, ROAD_HEIGHT>(g, &term, self.fma)
+            } else {
+                combine::<R, C>(g, &term, self.fma)
+            };
             heave[n] = acc[TAYLOR_HEAVE];
             weighted[n] = acc[TAYLOR_WEIGHTED];
             if let Some(d) = acc.get(TAYLOR_DEMAND..TAYLOR_DEMAND + 2) {
@@ -1065,7 +1077,14 @@ impl ExactStepper {
                 largest[i] = largest[i].max(t.abs());
                 negligible &= t.abs() <= TAYLOR_TOLERANCE * largest[i];
             };
-            for (i, &rate) in acc[..BASE].iter().enumerate() {
+            // The inputs' rates are 0 from the second term on; a passive series then leaves
+            // their (ignored) entries of `term` as they are.
+            let moving = if n >= 1 && C == BASE {
+                ROAD_HEIGHT
+            } else {
+                BASE
+            };
+            for (i, &rate) in acc[..moving].iter().enumerate() {
                 add(i, rate);
             }
             if with_costate {
@@ -1112,7 +1131,7 @@ impl Discretisation {
     #[inline(always)]
     fn propagate(&self, parts: usize, z: &mut [f64; AUGMENTED], sums: &mut [f64; 3], fma: bool) {
         for _ in 0..parts {
-            let acc = combine::<UNCHECKED, BASE>(&self.fused, z, fma);
+            let acc = combine_base::<UNCHECKED>(&self.fused, z, fma);
             self.advance(&acc, z, sums);
         }
     }
