@@ -520,6 +520,34 @@ impl Plant {
         Some(n)
     }
 
+    /// Where RK4 substeps of a constant-speed step of `h` s at `speed` from `x` stop around the
+    /// wheels' kinks (into `cuts`, ascending, inside (0, h)): 0.5 nm of travel before and after
+    /// each, as the road lookup places it, so every stage but those of the 1 nm substep across
+    /// it sees the segment its substep lies on. Their number; 0 when there are too many (the
+    /// substeps then run straight through, as before).
+    fn kink_cuts(&self, x: &[f64; N_STATES], h: f64, speed: f64, cuts: &mut [f64]) -> usize {
+        if self.profile == RoadProfile::Inputs || speed.is_nan() || speed <= 0.0 {
+            return 0;
+        }
+        let front = self.control.start_position + x[DISTANCE];
+        let wheels = [front, front - self.car.params.wheelbase()];
+        let mut times = [0.0; stepper::MAX_PIECES - 1];
+        let Some(n) = self.breakpoint_times(wheels, speed * h, speed, &mut times) else {
+            return 0;
+        };
+        let half = 0.5 * SEGMENT_LOOKAHEAD / speed;
+        let mut m = 0;
+        for &t in &times[..n] {
+            for c in [t - half, t + half] {
+                if c > 0.0 && c < h && m < cuts.len() {
+                    cuts[m] = c;
+                    m += 1;
+                }
+            }
+        }
+        m
+    }
+
     /// Whether a speed ramp from `speeds[0]` to `speeds[1]` (m/s, linear in time) over `h` s
     /// from state `x` meets only level road (slope 0, no slope change) from the rear wheel to
     /// the farthest preview point the front wheel reaches. There the speed enters neither
@@ -1250,6 +1278,14 @@ impl Model for HalfCarModel {
             }
             Some(x) => x,
             None => {
+                // At constant speed the substeps stop at the wheels' kinks (RK4 straddling one
+                // errs by ≈ 1e-4 of the peak there, whatever the step size).
+                let mut cuts = [0.0; 2 * stepper::MAX_PIECES];
+                let n = if dv == 0.0 {
+                    self.plant.kink_cuts(&x0, h, v0, &mut cuts)
+                } else {
+                    0
+                };
                 let mut system = StepSystem {
                     plant: &mut self.plant,
                     t0,
@@ -1257,7 +1293,14 @@ impl Model for HalfCarModel {
                     rates: [dv, dm],
                     road: self.external,
                 };
-                let mut x = solver::integrate(&mut system, t0, &x0, h, max_step)?;
+                let mut x = x0;
+                let mut from = 0.0;
+                for &cut in cuts[..n].iter().chain(&[h]) {
+                    if cut > from {
+                        x = solver::integrate(&mut system, t0 + from, &x, cut - from, max_step)?;
+                        from = cut;
+                    }
+                }
                 if dv == 0.0 {
                     // The distance of a constant speed, as an exact step would end it (the
                     // substeps' sum differs in its last bits): the preview costate carried

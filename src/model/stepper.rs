@@ -380,6 +380,8 @@ pub struct ExactStepper {
     /// discretisation: a second piece of that length gets one (a uniformly spaced table
     /// repeats it), a table of ever-different spacings stays on Taylor series.
     wanted: f64,
+    /// The slot the last piece between two breakpoints found: tried first for the next one.
+    last_piece: usize,
 }
 
 /// One piece of an exact step between road breakpoints: where it starts (s after the step's
@@ -604,6 +606,7 @@ impl Default for ExactStepper {
             fma: has_fma(),
             last: 0,
             wanted: f64::NAN,
+            last_piece: 0,
         }
     }
 }
@@ -980,7 +983,18 @@ impl ExactStepper {
             // Both ends on breakpoints: a whole segment, whose length recurs.
             let between = k > 0 && k + 1 < pieces.len();
             let key = key(law, length, speed);
-            let slot = match self.cached(key) {
+            let hit = self.slots[self.last_piece]
+                .key
+                .is_some_and(|k| same_key(k, key));
+            let found = if hit {
+                Some(self.last_piece)
+            } else {
+                self.cached(key)
+            };
+            if let (Some(slot), true) = (found, between) {
+                self.last_piece = slot;
+            }
+            let slot = match found {
                 Some(slot) => Some(slot),
                 None if between && same_key((self.wanted, speed, key.2, key.3), key) => {
                     Some(self.prepare(car, wk, law, length, speed))
