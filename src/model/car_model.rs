@@ -163,6 +163,8 @@ struct Plant {
 struct Eval {
     dx: [f64; N_STATES],
     u: [f64; 2],
+    /// The controller's unsaturated demand, N (0 when passive).
+    demand: [f64; 2],
     road: RoadInput,
     relative_velocity: [f64; 2],
     /// Wk-weighted body heave acceleration a_w, m/s².
@@ -531,7 +533,7 @@ impl Plant {
         }
         let front = self.control.start_position + x[DISTANCE];
         let wheels = [front, front - self.car.params.wheelbase()];
-        let mut times = [0.0; stepper::MAX_PIECES - 1];
+        let mut times = [0.0; MAX_KINKS];
         let Some(n) = self.breakpoint_times(wheels, speed * h, speed, &mut times) else {
             return 0;
         };
@@ -583,6 +585,49 @@ impl Plant {
         }
     }
 
+    /// The controller's unsaturated demand −K·xr + u_ff (N) for mechanical state `mech` on
+    /// `road` with the front wheel at `front` (m) and speed `speed` (m/s); 0 without one.
+    fn demand(&self, mech: &MechState, road: &RoadInput, front: f64, speed: f64) -> [f64; 2] {
+        match self.controller.as_ref() {
+            Some(c) => {
+                let xr = self.car.relative_state(mech, road);
+                if self.profile.previews() {
+                    c.demand(&xr, &self.road, front, speed)
+                } else {
+                    // Nothing ahead to preview: the LQR feedback alone.
+                    let fb = -(c.gain() * xr);
+                    [fb[0], fb[1]]
+                }
+            }
+            None => [0.0; 2],
+        }
+    }
+
+    /// The functions whose signs select the damper law's branch in evaluation `e`, for the
+    /// RK4 fallback to stop at their switches: |demand| − the actuator limit per corner, and
+    /// (semi-active) the relative velocities v and d + c_min·v, d + c_max·v of the saturated
+    /// demand d (see [`damper::semi_active`]). None: passive.
+    fn law_switches(&self, e: &Eval) -> Option<[f64; solver::SWITCHES]> {
+        if self.mode == DamperMode::Passive {
+            return None;
+        }
+        let limit = self.control.actuator_force_limit;
+        let d = e.demand;
+        let mut s = [1.0; solver::SWITCHES];
+        s[0] = d[0].abs() - limit;
+        s[1] = d[1].abs() - limit;
+        if self.mode == DamperMode::SemiActive {
+            let ds = damper::saturate(d, limit);
+            let v = e.relative_velocity;
+            for i in 0..2 {
+                s[2 + i] = v[i];
+                s[4 + i] = ds[i] + self.control.damping_min * v[i];
+                s[6 + i] = ds[i] + self.control.damping_max * v[i];
+            }
+        }
+        Some(s)
+    }
+
     /// The right-hand side at state `x`, speed V (m/s) and pitch moment (N·m), with the
     /// preview kernel as last prepared by [`Plant::ensure_preview`].
     fn evaluate(&self, x: &[f64; N_STATES], speed: f64, moment: f64) -> Eval {
@@ -606,25 +651,16 @@ impl Plant {
             mech[RATE] + l1 * mech[RATE + 1] - mech[RATE + 2],
             mech[RATE] - l2 * mech[RATE + 1] - mech[RATE + 3],
         ];
-        let demand = |plant: &Self| match plant.controller.as_ref() {
-            Some(c) => {
-                let xr = plant.car.relative_state(&mech, &road);
-                let demand = if plant.profile.previews() {
-                    c.demand(&xr, &plant.road, front, speed)
-                } else {
-                    // Nothing ahead to preview: the LQR feedback alone.
-                    let fb = -(c.gain() * xr);
-                    [fb[0], fb[1]]
-                };
-                damper::saturate(demand, plant.control.actuator_force_limit)
-            }
-            None => [0.0; 2],
+        let demand = match self.mode {
+            DamperMode::Passive => [0.0; 2],
+            _ => self.demand(&mech, &road, front, speed),
         };
+        let saturated = damper::saturate(demand, self.control.actuator_force_limit);
         let u = match self.mode {
             DamperMode::Passive => [0.0; 2],
-            DamperMode::SelfTuning => demand(self),
+            DamperMode::SelfTuning => saturated,
             DamperMode::SemiActive => damper::semi_active(
-                demand(self),
+                saturated,
                 relative_velocity,
                 self.control.damping_min,
                 self.control.damping_max,
@@ -646,6 +682,7 @@ impl Plant {
         Eval {
             dx,
             u,
+            demand,
             road,
             relative_velocity,
             weighted,
@@ -811,6 +848,13 @@ impl Span {
     }
 }
 
+/// Longest stretch of an RK4 fallback step taken by one Euler step: the substep across a kink
+/// (1 nm of travel) is far shorter at any speed above 1 m/s.
+const KINK_SPAN: f64 = 1e-9;
+
+/// Most kinks an RK4 fallback step stops at: a 50 ms step over the paper bump meets 555.
+const MAX_KINKS: usize = 1024;
+
 /// How often a passive step with more breakpoints than the stepper takes at once is halved.
 const MAX_HALVINGS: u32 = 16;
 
@@ -839,6 +883,8 @@ struct StepSystem<'a> {
     rates: [f64; 2],
     /// The input road at t0 and its rates (profile `Inputs`).
     road: ExternalRoad,
+    /// The last evaluation [`solver::System::switching`] made: (t, x, dx/dt).
+    last: Option<(f64, [f64; N_STATES], [f64; N_STATES])>,
 }
 
 impl StepSystem<'_> {
@@ -870,9 +916,28 @@ impl solver::System<N_STATES> for StepSystem<'_> {
     }
 
     fn rate(&mut self, t: f64, x: &[f64; N_STATES]) -> [f64; N_STATES] {
+        // The switching functions at a substep's end evaluated the rate there: the next
+        // substep's first stage.
+        if let Some((ct, cx, dx)) = &self.last
+            && *ct == t
+            && cx == x
+        {
+            return *dx;
+        }
         let [v, m] = self.inputs_at(t);
         self.plant.external = self.road.at(t - self.t0);
         self.plant.evaluate(x, v, m).dx
+    }
+
+    fn switching(&mut self, t: f64, x: &[f64; N_STATES]) -> Option<[f64; solver::SWITCHES]> {
+        if self.plant.mode == DamperMode::Passive {
+            return None;
+        }
+        let [v, m] = self.inputs_at(t);
+        self.plant.external = self.road.at(t - self.t0);
+        let e = self.plant.evaluate(x, v, m);
+        self.last = Some((t, *x, e.dx));
+        self.plant.law_switches(&e)
     }
 }
 
@@ -1280,7 +1345,7 @@ impl Model for HalfCarModel {
             None => {
                 // At constant speed the substeps stop at the wheels' kinks (RK4 straddling one
                 // errs by ≈ 1e-4 of the peak there, whatever the step size).
-                let mut cuts = [0.0; 2 * stepper::MAX_PIECES];
+                let mut cuts = [0.0; 2 * MAX_KINKS];
                 let n = if dv == 0.0 {
                     self.plant.kink_cuts(&x0, h, v0, &mut cuts)
                 } else {
@@ -1292,14 +1357,23 @@ impl Model for HalfCarModel {
                     inputs: [v0, m0],
                     rates: [dv, dm],
                     road: self.external,
+                    last: None,
                 };
                 let mut x = x0;
                 let mut from = 0.0;
                 for &cut in cuts[..n].iter().chain(&[h]) {
-                    if cut > from {
-                        x = solver::integrate(&mut system, t0 + from, &x, cut - from, max_step)?;
-                        from = cut;
+                    let span = cut - from;
+                    if span > KINK_SPAN {
+                        x = solver::integrate(&mut system, t0 + from, &x, span, max_step)?;
+                    } else if span > 0.0 {
+                        // The 1 nm across a kink (0.1 ns at 40 km/h): one Euler step, whose
+                        // error ½·|ẍ|·span² (≈ 1e-19 of a state) is below rounding.
+                        let rate = solver::System::rate(&mut system, t0 + from, &x);
+                        for (xi, r) in x.iter_mut().zip(rate) {
+                            *xi += span * r;
+                        }
                     }
+                    from = from.max(cut);
                 }
                 if dv == 0.0 {
                     // The distance of a constant speed, as an exact step would end it (the

@@ -115,15 +115,16 @@ fn co_simulation_does_not_depend_on_the_communication_step() {
     // Over the whole bump (rear wheel leaves it at 4.3 m / V = 0.387 s). Every step is
     // exact (the self-tuning one carries the preview costate across the breakpoints), so
     // the step sizes differ only by rounding. The default actuator limit (2500 N) is reached
-    // for ≈ 20 ms at the bump's far edge, and a step that saturates takes RK4 substeps,
-    // whose error across the bump's kinks (≈ 1e-6 of the peak) depends on where the step
-    // starts: the design exempts those steps, so the strict check runs with a limit no
-    // demand reaches, and the default limit gets the RK4 fallback's bound.
-    for (mode, limit, bound) in [
-        (DamperMode::Passive, None, 1e-10),
-        (DamperMode::SelfTuning, Some(1e6), 1e-10),
-        (DamperMode::SelfTuning, None, 1e-5),
+    // for ≈ 20 ms at the bump's far edge; a step that saturates takes RK4 substeps, which
+    // stop at the road's kinks and at the saturation's onset and end (located to 1e-13 of a
+    // substep), so even that run agrees to rounding (unlocated, the 10 ms run was off by
+    // 4e-6); a limit no demand reaches keeps every step exact.
+    for (mode, limit) in [
+        (DamperMode::Passive, None),
+        (DamperMode::SelfTuning, Some(1e6)),
+        (DamperMode::SelfTuning, None),
     ] {
+        let bound = 1e-10;
         let runs: Vec<_> = [1e-4, 1e-3, 1e-2]
             .iter()
             .map(|&h| {

@@ -55,6 +55,66 @@ pub trait System<const N: usize> {
     fn begin_substep(&mut self, _t: f64, _h: f64, _x: &[f64; N]) {}
     /// The rate dx/dt at time t (s) and state x.
     fn rate(&mut self, t: f64, x: &[f64; N]) -> [f64; N];
+    /// Functions of (t, x) whose sign selects a branch of a piecewise right-hand side (a force
+    /// law reaching a limit): [`integrate`] ends a substep where one changes sign. None: the
+    /// right-hand side is smooth.
+    fn switching(&mut self, _t: f64, _x: &[f64; N]) -> Option<[f64; SWITCHES]> {
+        None
+    }
+}
+
+/// Most switching functions a [`System`] reports.
+pub const SWITCHES: usize = 8;
+
+/// Regula-falsi iterations that locate a switch inside a substep; each costs one RK4 substep.
+const LOCATE_ITERATIONS: usize = 30;
+
+/// Where a substep from (t, x) over `h` first meets a sign change of the switching functions,
+/// given their values `s0` at its start and `s1` at its end: the substep length τ just past
+/// the switch (s after t), by Illinois regula falsi on the RK4 substep's length, to 1e-10 of
+/// h. None when no function changes sign.
+fn locate_switch<const N: usize>(
+    f: &mut impl System<N>,
+    t: f64,
+    x: &[f64; N],
+    h: f64,
+    s0: &[f64; SWITCHES],
+    s1: &[f64; SWITCHES],
+) -> Option<f64> {
+    // The function whose linear interpolation crosses first.
+    let (i, _) = (0..SWITCHES)
+        .filter(|&i| s0[i].is_finite() && s1[i].is_finite() && (s0[i] > 0.0) != (s1[i] > 0.0))
+        .map(|i| (i, s0[i] / (s0[i] - s1[i])))
+        .min_by(|a, b| a.1.total_cmp(&b.1))?;
+    let (mut a, mut fa, mut b, mut fb) = (0.0, s0[i], h, s1[i]);
+    let mut side = 0;
+    for _ in 0..LOCATE_ITERATIONS {
+        if b - a <= 1e-10 * h {
+            break;
+        }
+        let c = (a * fb - b * fa) / (fb - fa);
+        // Off the bracket (or NaN, where the state blew up): bisect.
+        let c = if c > a && c < b { c } else { 0.5 * (a + b) };
+        let xc = rk4_step(f, t, x, c);
+        let fc = f.switching(t + c, &xc).map_or(fb, |s| s[i]);
+        if !fc.is_finite() {
+            return None;
+        }
+        if (fc > 0.0) == (fa > 0.0) {
+            (a, fa) = (c, fc);
+            if side == -1 {
+                fb *= 0.5;
+            }
+            side = -1;
+        } else {
+            (b, fb) = (c, fc);
+            if side == 1 {
+                fa *= 0.5;
+            }
+            side = 1;
+        }
+    }
+    Some(b)
 }
 
 impl<const N: usize, F: FnMut(f64, &[f64; N]) -> [f64; N]> System<N> for F {
@@ -97,6 +157,7 @@ pub fn integrate<const N: usize>(
     let end = t0 + h;
     let mut x = *x0;
     let mut t = t0;
+    let mut s0 = f.switching(t0, x0);
     for k in 1..=n {
         let t_next = if k == n {
             end
@@ -104,7 +165,26 @@ pub fn integrate<const N: usize>(
             t0 + h * (k as f64 / n as f64)
         };
         f.begin_substep(t, t_next - t, &x);
-        x = rk4_step(f, t, &x, t_next - t);
+        let next = rk4_step(f, t, &x, t_next - t);
+        let s1 = f.switching(t_next, &next);
+        // A switch inside the substep: RK4 across the kink it puts in the rate loses its
+        // order, so the substep is split just past the switch (a second switch in the rest of
+        // the substep is not located).
+        x = match (&s0, &s1) {
+            (Some(a), Some(b)) => match locate_switch(f, t, &x, t_next - t, a, b) {
+                Some(tau) if tau < t_next - t => {
+                    let middle = rk4_step(f, t, &x, tau);
+                    rk4_step(f, t + tau, &middle, t_next - t - tau)
+                }
+                _ => next,
+            },
+            _ => next,
+        };
+        s0 = if x == next {
+            s1
+        } else {
+            f.switching(t_next, &x)
+        };
         if !x.iter().all(|v| v.is_finite()) {
             return Err(format!("state became non-finite at t = {t_next} s"));
         }
@@ -116,6 +196,38 @@ pub fn integrate<const N: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// ẋ = 1 + max(0, x − 0.53): continuous, its slope kinks at x = 0.53 (t = 0.53 s, inside a
+    /// substep), as the car's force does where the actuator saturates.
+    struct Kinked {
+        report: bool,
+    }
+
+    impl System<1> for Kinked {
+        fn rate(&mut self, _t: f64, x: &[f64; 1]) -> [f64; 1] {
+            [1.0 + (x[0] - 0.53).max(0.0)]
+        }
+        fn switching(&mut self, _t: f64, x: &[f64; 1]) -> Option<[f64; SWITCHES]> {
+            self.report.then(|| {
+                let mut s = [1.0; SWITCHES];
+                s[0] = x[0] - 0.53;
+                s
+            })
+        }
+    }
+
+    #[test]
+    fn a_switch_inside_a_substep_is_located() {
+        // Exactly x(1) = 0.53 + e^0.47 − 1. RK4 at 0.1 s errs by ≈ h⁴/120 per unit time on the
+        // smooth branches (≈ 1e-6, bound 1e-5 located); straddling the kink it loses an order
+        // (≈ h³·Δẍ/24, ≈ 4e-5 here), which the unlocated run must show.
+        let exact = 0.53 + 0.47_f64.exp() - 1.0;
+        let located = integrate(&mut Kinked { report: true }, 0.0, &[0.0], 1.0, 0.1).unwrap();
+        let straight = integrate(&mut Kinked { report: false }, 0.0, &[0.0], 1.0, 0.1).unwrap();
+        let (e1, e2) = ((located[0] - exact).abs(), (straight[0] - exact).abs());
+        eprintln!("located {e1:e}, straight {e2:e}");
+        assert!(e1 < 1e-5 && e2 > 2.0 * e1, "{e1:e} {e2:e}");
+    }
 
     #[test]
     fn substep_count_ignores_round_off_in_whole_multiples() {

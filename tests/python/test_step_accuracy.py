@@ -205,17 +205,17 @@ def test_comfort_integrals_match_reference(unzipped, model_description, mode, st
 # window meets a kink of the road table, the preview feed-forward carried as a state) except
 # where the force law switches inside the step: the actuator reaching its limit (self-tuning,
 # 20 ms at the bump's far edge at the default 2500 N) or a semi-active region change. Such a
-# step falls back to RK4 substeps of 0.1 ms, which stop at the road's kinks but not yet at the
-# switch itself, so it covers [t, t + h] with RK4 whatever h is while the 0.1 ms run mixes
-# exact and RK4 steps: the runs then differ by RK4's error across the switch, not by rounding.
-# The issue exempts such steps from 1e-12. Each run lies within TOLERANCE (1e-4 of a peak) of
-# the reference (the tests above), so two runs lie within 2 TOLERANCE of each other: that bounds
-# the modes with switches (measured 9.2e-5 semi_active, 3.1e-5 self_tuning, both at 50 ms).
-# Passive has none: its runs agree to rounding (measured 3.0e-12); 1e-10 bounds them.
+# step takes RK4 substeps of 0.1 ms that stop at the road's kinks and at each switch (located
+# to 1e-13 of a substep), so the runs differ by RK4's own error on the stretches it covers,
+# which depend on h: its local error on the fastest mode it meets (the Wk filter's 100 Hz
+# poles, |lambda| = 628 1/s) is (h|lambda|)^5/5! = 8e-9 relative per substep, and 1e-7 of a
+# peak bounds the runs (measured 1.4e-8 semi_active, 3.6e-9 self_tuning, in a Wk state; 9e-5
+# and 3e-5 while the switches were not located). Passive has no switch: its runs agree to
+# rounding (measured 3.0e-12); 1e-10 bounds them.
 INDEPENDENCE_EXACT = 1e-10
-INDEPENDENCE_WITH_SWITCHES = 2 * TOLERANCE
+INDEPENDENCE_WITH_SWITCHES = 1e-7
 # The strict 1e-12 of issue 8 item 3 then holds in no mode yet: passive's 3e-12 is the
-# rounding of 50,000 steps against 100, self_tuning's saturated steps are not located.
+# rounding of 50,000 steps against 100, self_tuning's saturated steps are RK4's.
 EXACT_MODES = {"passive", "self_tuning"}
 
 
@@ -246,8 +246,8 @@ def _independence(unzipped, model_description, mode):
 @pytest.mark.parametrize("mode", list(MODES))
 def test_result_does_not_depend_on_the_communication_step(unzipped, model_description, mode):
     """Every output and state at the common communication points agrees across the steps 0.1, 1,
-    10 and 50 ms: to rounding in passive, to RK4's error across the force law's switches (the
-    actuator limit, the semi-active regions) where exact steps and RK4 fallbacks mix."""
+    10 and 50 ms: to rounding in passive, to RK4's error where exact steps and the RK4 substeps
+    of steps with a force-law switch (the actuator limit, the semi-active regions) mix."""
     bound = INDEPENDENCE_EXACT if mode == "passive" else INDEPENDENCE_WITH_SWITCHES
     worst = _independence(unzipped, model_description, mode)
     assert worst[0] <= bound, worst
@@ -255,7 +255,7 @@ def test_result_does_not_depend_on_the_communication_step(unzipped, model_descri
 
 @pytest.mark.parametrize("mode", sorted(EXACT_MODES))
 @pytest.mark.xfail(strict=True, reason="issue 8: passive agrees to 3e-12 (the rounding of 50,000 "
-                   "steps), self_tuning's saturated steps still take RK4 across the switch")
+                   "steps), self_tuning's saturated steps are RK4's (3.6e-9)")
 def test_result_does_not_depend_on_the_communication_step_to_rounding(unzipped, model_description, mode):
     """Issue 8 item 3's figure: 1e-12 of each peak in the exact modes, which needs the road's
     pieces integrated exactly inside a step; strict, so the marker must go when they are."""
