@@ -16,6 +16,7 @@ use crate::number::num;
 use crate::variables::{Kind, N_INTEGERS, N_REALS, N_STATES, Start, VARIABLES, Variable, slot};
 use nalgebra::SMatrix;
 use std::path::{Path, PathBuf};
+use step_system::{StageFeedforward, StepSystem};
 
 // Children, so they reach the model's private parts without widening its API.
 #[path = "linearize.rs"]
@@ -29,6 +30,8 @@ mod road_inputs_tests;
 mod set_values;
 #[path = "snapshot.rs"]
 pub mod snapshot;
+#[path = "step_system.rs"]
+mod step_system;
 
 /// Real-store slots of the continuous states, in state-vector order
 /// `[z, θ, zu1, zu2, ż, θ̇, żu1, żu2, distance_travelled, heave_acceleration_energy,
@@ -265,17 +268,18 @@ impl Plant {
     /// preparation, and for every speed between `speeds.0` and `speeds.1` (m/s): the block
     /// sums are skipped when no preview window can use them there, and those built for a
     /// nearby speed are kept and followed to the speed of each evaluation (a ramp's substep).
-    fn ensure_preview_between(&mut self, speeds: (f64, f64), fronts: (f64, f64)) {
+    /// True when the preparation changed (see `PreviewController::set_preview_between`).
+    fn ensure_preview_between(&mut self, speeds: (f64, f64), fronts: (f64, f64)) -> bool {
         if self.mode == DamperMode::Passive {
-            return;
-        }
-        if let Some(c) = self.controller.as_mut() {
-            let (road, wheelbase) = (&self.road, self.car.params.wheelbase());
-            let preview = self.control.preview_distance;
-            c.set_preview_between(road, speeds, preview, wheelbase, fronts);
+            return false;
         }
         // The preparation may be partial: the next ensure_preview must look again.
         self.preview_speed = f64::NAN;
+        self.controller.as_mut().is_some_and(|c| {
+            let (road, wheelbase) = (&self.road, self.car.params.wheelbase());
+            let preview = self.control.preview_distance;
+            c.set_preview_between(road, speeds, preview, wheelbase, fronts)
+        })
     }
 
     /// The state after an exact step of `h` s (see [`stepper`]), or None where the step needs
@@ -525,6 +529,18 @@ impl Plant {
     /// The right-hand side at state `x`, speed V (m/s) and pitch moment (N·m), with the
     /// preview kernel as last prepared by [`Plant::ensure_preview`].
     fn evaluate(&self, x: &[f64; N_STATES], speed: f64, moment: f64) -> Eval {
+        self.evaluate_given(x, speed, moment, None)
+    }
+
+    /// [`Plant::evaluate`] with the preview feed-forward (N) given when it is known already
+    /// (None: from the front wheel's position in `x`).
+    fn evaluate_given(
+        &self,
+        x: &[f64; N_STATES],
+        speed: f64,
+        moment: f64,
+        feedforward: Option<[f64; 2]>,
+    ) -> Eval {
         let mut mech = MechState::zeros();
         for i in 0..8 {
             mech[i] = x[i];
@@ -548,13 +564,14 @@ impl Plant {
         let demand = |plant: &Self| match plant.controller.as_ref() {
             Some(c) => {
                 let xr = plant.car.relative_state(&mech, &road);
-                let demand = if plant.profile.previews() {
-                    c.demand(&xr, &plant.road, front, speed)
-                } else {
-                    // Nothing ahead to preview: the LQR feedback alone.
-                    let fb = -(c.gain() * xr);
-                    [fb[0], fb[1]]
+                let fb = -(c.gain() * xr);
+                // Nothing ahead to preview (road inputs): the LQR feedback alone.
+                let ff = match feedforward {
+                    Some(ff) => ff,
+                    None if plant.profile.previews() => c.feedforward_at(&plant.road, front, speed),
+                    None => [0.0; 2],
                 };
+                let demand = [fb[0] + ff[0], fb[1] + ff[1]];
                 damper::saturate(demand, plant.control.actuator_force_limit)
             }
             None => [0.0; 2],
@@ -736,54 +753,6 @@ const SEGMENT_LOOKAHEAD: f64 = 1e-9;
 /// so a wheel on (or a hair before) a breakpoint sees the road it is driving onto.
 fn road_ahead(road: &Road, x: f64) -> (f64, f64) {
     road_ahead_near(road, x, &mut 0)
-}
-
-/// The plant over one communication step, with the inputs interpolated linearly in time.
-struct StepSystem<'a> {
-    plant: &'a mut Plant,
-    /// Start of the communication step, s.
-    t0: f64,
-    /// vehicle_speed (m/s) and pitch_moment (N·m) at t0.
-    inputs: [f64; 2],
-    /// Their time derivatives for this step (m/s², N·m/s).
-    rates: [f64; 2],
-    /// The input road at t0 and its rates (profile `Inputs`).
-    road: ExternalRoad,
-}
-
-impl StepSystem<'_> {
-    fn inputs_at(&self, t: f64) -> [f64; 2] {
-        let tau = t - self.t0;
-        [
-            self.inputs[0] + self.rates[0] * tau,
-            self.inputs[1] + self.rates[1] * tau,
-        ]
-    }
-}
-
-impl solver::System<N_STATES> for StepSystem<'_> {
-    fn begin_substep(&mut self, t: f64, h: f64, x: &[f64; N_STATES]) {
-        // While the speed ramps, the preview is prepared for the substep's range of speeds:
-        // the road's block sums (one kernel lookup per breakpoint) are built for a speed near
-        // them and each evaluation carries them to its exact V(t) (see
-        // `PreviewController::set_preview_between`), so they are rebuilt only every few
-        // milliseconds of a ramp. They are built only while a preview window can reach a
-        // slope change from the positions the front wheel takes in this substep (at most
-        // h·max V ahead; V is linear in t).
-        if self.rates[0] != 0.0 {
-            let (v0, v1) = (self.inputs_at(t)[0], self.inputs_at(t + h)[0]);
-            let reach = h * v0.max(v1);
-            let front = self.plant.control.start_position + x[DISTANCE];
-            self.plant
-                .ensure_preview_between((v0, v1), (front, front + reach));
-        }
-    }
-
-    fn rate(&mut self, t: f64, x: &[f64; N_STATES]) -> [f64; N_STATES] {
-        let [v, m] = self.inputs_at(t);
-        self.plant.external = self.road.at(t - self.t0);
-        self.plant.evaluate(x, v, m).dx
-    }
 }
 
 /// The K matrix written for a log message, N per unit of the relative state.
@@ -1189,6 +1158,7 @@ impl Model for HalfCarModel {
                     inputs: [v0, m0],
                     rates: [dv, dm],
                     road: self.external,
+                    feedforward: StageFeedforward::default(),
                 };
                 solver::integrate(&mut system, t0, &x0, h, max_step)?
             }

@@ -332,7 +332,9 @@ impl PreviewController {
     /// speed ramp rebuilds them only when 1/V leaves the band of ±[`SPEED_BAND`] around the
     /// built one (each 16 ms on a 1 m/s² ramp at 8 m/s), not at every substep. Where the
     /// speeds are unusable for the row table (a standstill, a crawl) or span more than the
-    /// band, the preview is prepared at their mid-speed, as for one speed.
+    /// band, the preview is prepared at their mid-speed, as for one speed. True when the
+    /// preparation changed, so that feed-forward values computed before may differ (by the
+    /// truncation of the speed following) from those computed now.
     pub fn set_preview_between(
         &mut self,
         road: &Road,
@@ -340,7 +342,7 @@ impl PreviewController {
         preview_distance: f64,
         wheelbase: f64,
         fronts: (f64, f64),
-    ) {
+    ) -> bool {
         let geometry = (preview_distance, wheelbase, fronts);
         let (first, last) = (1.0 / speeds.0, 1.0 / speeds.1);
         let followable = self.blocks.followable;
@@ -351,7 +353,7 @@ impl PreviewController {
                     && (last * v - 1.0).abs() <= SPEED_BAND)
         };
         if self.blocks.serve(road, geometry, within) {
-            return;
+            return false;
         }
         let narrow = speeds.0.min(speeds.1) > MIN_PREVIEW_SPEED
             && speeds.0.max(speeds.1).is_finite()
@@ -366,6 +368,7 @@ impl PreviewController {
             0.5 * (speeds.0 + speeds.1)
         };
         self.build_blocks(road, speed, geometry, speeds.0 != speeds.1);
+        true
     }
 
     /// Builds the block sums of `road` at `speed` (m/s) for `geometry` (preview distance and
