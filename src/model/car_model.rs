@@ -902,7 +902,12 @@ impl HalfCarModel {
     }
 
     fn state(&self) -> [f64; N_STATES] {
-        STATE_SLOTS.map(|s| self.reals[s])
+        // A plain loop: `array::map` is left out of line in do_step (≈ 130 instructions a step).
+        let mut x = [0.0; N_STATES];
+        for (xi, &s) in x.iter_mut().zip(&STATE_SLOTS) {
+            *xi = self.reals[s];
+        }
+        x
     }
 
     fn refresh_outputs(&mut self) {

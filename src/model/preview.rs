@@ -53,8 +53,9 @@ struct RowTable {
     inv_step: f64,
     // Per node: M_a·e^{A_clᵀτ} (2×8, column-major), then its τ-derivative −R⁻¹Bᵀ·e^{A_clᵀτ}.
     rows: Vec<[f64; 32]>,
-    // Per node from τ = 0 on: e^{A_clᵀτ}·P·E (8×2, column-major), then A_clᵀ times it.
-    costate: Vec<[f64; 32]>,
+    // Per node from τ = 0 on: e^{A_clᵀτ}·P·E (8×2, column-major) times A_clᵀ⁰ … A_clᵀ^(ORDER+1):
+    // the Hermite pieces of the levels 0..=FOLLOW_ORDER (each level's slope is the next one).
+    costate: Vec<[[f64; 16]; FOLLOW_ORDER + 2]>,
 }
 
 /// (speed, preview_distance, wheelbase) a preview was prepared for.
@@ -83,12 +84,12 @@ struct BlockSums {
     nonzero: Vec<u32>,
     // Per breakpoint: Σ over its block up to it of −c_j·e^{A_clᵀ(d_j − d_anchor)/V}·P·E (8×2).
     prefix: Vec<[f64; 16]>,
-    // The same sums with the terms times δ_j and δ_j²/2 (δ_j = d_j − d_anchor, m): the first
-    // two Taylor coefficients in 1/V, which let the sums follow a speed near V (see
-    // `set_preview_between`).
-    moments: Vec<[f64; 32]>,
-    // Whether `moments` were built (only for a range of speeds: they take twice the memory
-    // of `prefix`).
+    // The same sums with the terms times (δ_j·A_clᵀ)ⁿ/n! for n = 1..=FOLLOW_ORDER (δ_j = d_j −
+    // d_anchor, m): the Taylor coefficients in 1/V, which let the sums follow a speed near V
+    // (see `set_preview_between`).
+    moments: Vec<[[f64; 16]; FOLLOW_ORDER]>,
+    // Whether `moments` were built (only for a range of speeds: they take FOLLOW_ORDER times
+    // the memory of `prefix`).
     followable: bool,
     // M_a·P·E[:,ch] (Kint_ch(0) per unit speed), m·s.
     start_per_speed: [[f64; 2]; 2],
@@ -140,13 +141,18 @@ const MAX_ROW_NODES: usize = 16385;
 /// Block span in fastest closed-loop time constants: carrying a block's sum back to a window
 /// start inside the block multiplies its rounding by at most e^2.
 const BLOCK_TIME_CONSTANTS: f64 = 2.0;
+/// Order of the Taylor series in 1/V by which [`PreviewController::feedforward_at`] follows a
+/// speed other than the one the block sums were built for.
+const FOLLOW_ORDER: usize = 3;
 /// Largest relative deviation of 1/V from the speed the block sums were built for at which
-/// [`PreviewController::feedforward_at`] follows V by their Taylor expansion to second order.
+/// [`PreviewController::feedforward_at`] follows V by their Taylor expansion to FOLLOW_ORDER.
 /// Over a block (|A_cl·δ/V| ≤ BLOCK_TIME_CONSTANTS = 2 in the fastest mode) the first term left
-/// out is (2·1e-3)³/6 ≈ 1.3e-9 of a block's sum, e² ≈ 7.4 times that after carrying it back to
-/// the window start: 1e-8 of the feed-forward at worst, against the 1e-5 that preparing the
-/// kernel at a substep's mid-speed costs (half a 0.1 ms substep of a 1 m/s² ramp at 8 m/s).
-const SPEED_BAND: f64 = 1e-3;
+/// out is (2·5e-3)⁴/24 ≈ 4.2e-10 of a block's sum, e² ≈ 7.4 times that after carrying it back
+/// to the window start: 3e-9 of the feed-forward at worst, against the 1e-5 that preparing the
+/// kernel at a substep's mid-speed costs (half a 0.1 ms substep of a 1 m/s² ramp at 8 m/s). A
+/// wider band means fewer rebuilds (each 76 ms on a 1 m/s² ramp at 8 m/s); a third order keeps
+/// each evaluation one row lookup per block, as the series is summed into the block's sum.
+const SPEED_BAND: f64 = 5e-3;
 /// The row table reaches this many times the longest preview time asked for, so a speed
 /// that drops by a third needs no new table.
 const ROW_HEADROOM: f64 = 1.5;
@@ -330,7 +336,7 @@ impl PreviewController {
     /// `speeds.1` (m/s) at once: the block sums are built for a speed near them and followed
     /// to V by their Taylor expansion in 1/V ([`feedforward_at`](Self::feedforward_at)), so a
     /// speed ramp rebuilds them only when 1/V leaves the band of ±[`SPEED_BAND`] around the
-    /// built one (each 16 ms on a 1 m/s² ramp at 8 m/s), not at every substep. Where the
+    /// built one (each 76 ms on a 1 m/s² ramp at 8 m/s), not at every substep. Where the
     /// speeds are unusable for the row table (a standstill, a crawl) or span more than the
     /// band, the preview is prepared at their mid-speed, as for one speed. True when the
     /// preparation changed, so that feed-forward values computed before may differ (by the
@@ -454,24 +460,29 @@ impl PreviewController {
         }
         b.prefix.clear();
         b.moments.clear();
-        let (mut first, mut count, mut sum, mut moments) = (0usize, 0u32, [0.0; 16], [0.0; 32]);
+        let (mut first, mut count) = (0usize, 0u32);
+        let (mut sum, mut moments) = ([0.0; 16], [[0.0; 16]; FOLLOW_ORDER]);
+        // Only the sums of a ramp need the costate's higher levels A_clᵀⁿ·q.
+        let levels = if with_moments { FOLLOW_ORDER + 1 } else { 1 };
         for j in 0..n {
             if j == 0 || d[j] - d[first] > span {
                 first = j;
                 sum = [0.0; 16];
-                moments = [0.0; 32];
+                moments = [[0.0; 16]; FOLLOW_ORDER];
             }
             if change[j] != 0.0 {
                 count += 1;
                 let delta = d[j] - d[first];
-                let (q, _) = rows.costate_lookup(delta * b.inv_speed);
-                let (first_order, second_order) = moments.split_at_mut(16);
-                for (k, qv) in q.into_iter().enumerate() {
-                    let term = change[j] * qv;
-                    sum[k] -= term;
-                    if with_moments {
-                        first_order[k] -= term * delta;
-                        second_order[k] -= term * (0.5 * delta * delta);
+                let q = rows.costate_lookup(delta * b.inv_speed, levels);
+                for (k, qv) in q[0].into_iter().enumerate() {
+                    sum[k] -= change[j] * qv;
+                }
+                // −c_j·(δ_j·A_clᵀ)ⁿ/n!·q: A_clᵀⁿ·q is the interpolated costate's level n.
+                let mut weight = change[j];
+                for (n, moment) in moments.iter_mut().enumerate().take(levels - 1) {
+                    weight *= delta / (n + 1) as f64;
+                    for (m, qv) in moment.iter_mut().zip(q[n + 1]) {
+                        *m -= weight * qv;
                     }
                 }
             }
@@ -529,7 +540,13 @@ impl PreviewController {
             if j > 0 {
                 q = advance * q;
             }
-            costate.push(concat(q.as_slice(), (a_t * q).as_slice()));
+            let mut level = q;
+            costate.push(std::array::from_fn(|_| {
+                let mut out = [0.0; 16];
+                out.copy_from_slice(level.as_slice());
+                level = a_t * level;
+                out
+            }));
         }
         self.rows = Some(Arc::new(RowTable {
             tau0,
@@ -645,10 +662,10 @@ impl PreviewController {
     /// `window_sums` through the block sums at `speed` V (m/s): per channel, Σ over the blocks
     /// that meet the window of V·rows((d_anchor − lo)/V)·(the block's part of the prefix
     /// inside the window). Away from the build speed V₀ the prefix of a block, Σ −c_j·
-    /// e^{A_clᵀδ_j/V}·P·E, is its Taylor series in η = 1/V − 1/V₀ to second order,
-    /// prefix + η·A_clᵀ·moment₁ + η²·A_clᵀ²·moment₂, and rows·A_clᵀ, rows·A_clᵀ² are the row
-    /// table's τ-derivatives: no new sums, three row values per block instead of one. The
-    /// gradient (GRADIENT) is the build speed's. FOLLOW: `speed` is not the build speed.
+    /// e^{A_clᵀδ_j/V}·P·E, is its Taylor series in η = 1/V − 1/V₀ to FOLLOW_ORDER,
+    /// prefix + Σₙ ηⁿ·momentₙ (momentₙ = Σ −c_j·(δ_j·A_clᵀ)ⁿ/n!·e^{A_clᵀδ_j/V₀}·P·E): no new
+    /// sums and still one row lookup per block. The gradient (GRADIENT) is the build speed's.
+    /// FOLLOW: `speed` is not the build speed.
     fn block_sums<const GRADIENT: bool, const FOLLOW: bool>(
         &self,
         rows: &RowTable,
@@ -675,16 +692,21 @@ impl PreviewController {
             "feed-forward at {speed} m/s from block sums built at {} m/s",
             b.speed
         );
-        let mut followed = ([[0.0; 2]; 2], [[0.0; 2]; 2]);
-        let (window_start, window_end) = if follow {
-            for ch in 0..2 {
-                followed.0[ch] = b.start_per_speed[ch].map(|k| k * speed);
-                followed.1[ch] =
-                    rows.kint(b.window[ch] * inv_speed, &pe_all[8 * ch..8 * ch + 8], speed);
+        // Kint_ch at the window's start and far end: the start is V·M_a·P·E[:,ch] exactly;
+        // the far end, a row lookup away from the build speed, only where a slope meets it.
+        let window_start = |ch: usize| {
+            if follow {
+                b.start_per_speed[ch].map(|k| k * speed)
+            } else {
+                b.window_start[ch]
             }
-            (&followed.0, &followed.1)
-        } else {
-            (&b.window_start, &b.window_end)
+        };
+        let window_end = |ch: usize| {
+            if follow {
+                rows.kint(b.window[ch] * inv_speed, &pe_all[8 * ch..8 * ch + 8], speed)
+            } else {
+                b.window_end[ch]
+            }
         };
         let d = road.distances();
         let slope = road.slopes();
@@ -704,8 +726,8 @@ impl PreviewController {
                     b.straight.1
                 };
                 if s != 0.0 {
-                    let ends = window_end[ch].iter().zip(&window_start[ch]);
-                    for (ui, (k1, k0)) in u.iter_mut().zip(ends) {
+                    let (k0, k1) = (window_start(ch), window_end(ch));
+                    for (ui, (k1, k0)) in u.iter_mut().zip(k1.iter().zip(&k0)) {
                         *ui += s * (k1 - k0);
                     }
                 }
@@ -752,29 +774,41 @@ impl PreviewController {
                     let tau = (d[first] - lo) * inv_speed;
                     debug_assert!(!follow || b.followable, "block sums without moments");
                     if follow && b.followable {
+                        // The block's sum at 1/V: its Taylor series in η, by Horner's rule.
                         let m = block_part(&b.moments, first, i, stop, ch);
-                        let first_order: [f64; 8] = std::array::from_fn(|k| eta * m[k]);
-                        let second_order: [f64; 8] = std::array::from_fn(|k| eta * eta * m[8 + k]);
-                        let part = rows.taylor_apply(tau, [&sum, &first_order, &second_order]);
-                        acc[0] += part[0];
-                        acc[1] += part[1];
-                    } else {
-                        let (r, dr) = rows.lookup::<GRADIENT>(tau);
-                        for k in 0..8 {
-                            acc[0] += r[2 * k] * sum[k];
-                            acc[1] += r[2 * k + 1] * sum[k];
-                            if GRADIENT {
-                                acc_rate[0] -= dr[2 * k] * sum[k];
-                                acc_rate[1] -= dr[2 * k + 1] * sum[k];
-                            }
+                        for (k, s) in sum.iter_mut().enumerate() {
+                            let series = m
+                                .iter()
+                                .rev()
+                                .fold(0.0, |acc, order| (acc + order[k]) * eta);
+                            *s += series;
+                        }
+                    }
+                    let (r, dr) = rows.lookup::<GRADIENT>(tau);
+                    for k in 0..8 {
+                        acc[0] += r[2 * k] * sum[k];
+                        acc[1] += r[2 * k + 1] * sum[k];
+                        if GRADIENT {
+                            acc_rate[0] -= dr[2 * k] * sum[k];
+                            acc_rate[1] -= dr[2 * k + 1] * sum[k];
                         }
                     }
                 }
                 i = stop;
             }
             let (s_lo, s_hi) = (slope_before(start), slope_before(end));
+            let k0 = if s_lo != 0.0 {
+                window_start(ch)
+            } else {
+                [0.0; 2]
+            };
+            let k1 = if s_hi != 0.0 {
+                window_end(ch)
+            } else {
+                [0.0; 2]
+            };
             for i in 0..2 {
-                u[i] += acc[i] * speed + s_hi * window_end[ch][i] - s_lo * window_start[ch][i];
+                u[i] += acc[i] * speed + s_hi * k1[i] - s_lo * k0[i];
                 du[i] += acc_rate[i];
             }
         }
@@ -895,58 +929,35 @@ impl RowTable {
         k.map(|v| v * speed)
     }
 
-    /// rows(τ)·c[0] + rows′(τ)·c[1] + rows″(τ)·c[2] (N·s per unit of c, a 2-vector), with
-    /// rows′ = rows·A_clᵀ and rows″ = rows·A_clᵀ² the τ-derivatives of the same cubic Hermite
-    /// piece; τ is clamped to the table. The coefficients are folded into the piece's four
-    /// basis weights first, so each node entry is read once.
+    /// e^{A_clᵀτ}·P·E (8×2, column-major) times A_clᵀⁿ for n < `levels` (at most
+    /// FOLLOW_ORDER + 1; the rest are 0), for τ ≥ 0 within the first block span, by cubic
+    /// Hermite: level n is A_clᵀⁿ times level 0 exactly, as the pieces are linear in the nodes.
     #[inline]
-    fn taylor_apply(&self, tau: f64, c: [&[f64; 8]; 3]) -> [f64; 2] {
-        let nodes = &self.rows;
+    fn costate_lookup(&self, tau: f64, levels: usize) -> [[f64; 16]; FOLLOW_ORDER + 1] {
+        let nodes = &self.costate;
+        let mut out = [[0.0; 16]; FOLLOW_ORDER + 1];
+        let s = (tau * self.inv_step).max(0.0);
         let last = nodes.len() - 1;
-        let s = ((tau - self.tau0) * self.inv_step).max(0.0);
-        let j = (s as usize).min(last - 1);
-        let t = (s - j as f64).min(1.0);
-        let (h, inv) = (self.step, self.inv_step);
+        if s >= last as f64 {
+            out[..levels].copy_from_slice(&nodes[last][..levels]);
+            return out;
+        }
+        let j = s as usize;
+        let t = s - j as f64;
+        let (n0, n1) = (&nodes[j], &nodes[j + 1]);
         let t2 = t * t;
         let t3 = t2 * t;
-        // Weights of [value at j, slope at j, value at j + 1, slope at j + 1] per order.
-        let w = [
-            [
-                2.0 * t3 - 3.0 * t2 + 1.0,
-                (t3 - 2.0 * t2 + t) * h,
-                -2.0 * t3 + 3.0 * t2,
-                (t3 - t2) * h,
-            ],
-            [
-                (6.0 * t2 - 6.0 * t) * inv,
-                3.0 * t2 - 4.0 * t + 1.0,
-                (6.0 * t - 6.0 * t2) * inv,
-                3.0 * t2 - 2.0 * t,
-            ],
-            [
-                (12.0 * t - 6.0) * inv * inv,
-                (6.0 * t - 4.0) * inv,
-                (6.0 - 12.0 * t) * inv * inv,
-                (6.0 * t - 2.0) * inv,
-            ],
-        ];
-        let (n0, n1) = (&nodes[j], &nodes[j + 1]);
-        let mut out = [0.0; 2];
-        let triples = c[0].iter().zip(c[1]).zip(c[2]);
-        for (k, ((&c0, &c1), &c2)) in triples.enumerate() {
-            let g: [f64; 4] = std::array::from_fn(|b| w[0][b] * c0 + w[1][b] * c1 + w[2][b] * c2);
-            for (o, acc) in out.iter_mut().enumerate() {
-                let i = 2 * k + o;
-                *acc += n0[i] * g[0] + n0[16 + i] * g[1] + n1[i] * g[2] + n1[16 + i] * g[3];
+        let h00 = 2.0 * t3 - 3.0 * t2 + 1.0;
+        let h10 = (t3 - 2.0 * t2 + t) * self.step;
+        let h01 = -2.0 * t3 + 3.0 * t2;
+        let h11 = (t3 - t2) * self.step;
+        for (n, level) in out.iter_mut().enumerate().take(levels) {
+            for k in 0..16 {
+                level[k] =
+                    h00 * n0[n][k] + h10 * n0[n + 1][k] + h01 * n1[n][k] + h11 * n1[n + 1][k];
             }
         }
         out
-    }
-
-    /// e^{A_clᵀτ}·P·E (8×2, column-major) for τ ≥ 0 within the first block span.
-    #[inline]
-    fn costate_lookup(&self, tau: f64) -> ([f64; 16], [f64; 16]) {
-        hermite::<false>(&self.costate, tau * self.inv_step, self.step)
     }
 }
 
@@ -989,20 +1000,25 @@ fn hermite<const RATE: bool>(nodes: &[[f64; 32]], s: f64, step: f64) -> ([f64; 1
 }
 
 /// The part in [i, stop) of the block starting at `first` of the moment sums of channel
-/// `ch`: the first-order 8 values, then the second-order 8.
-fn block_part(moments: &[[f64; 32]], first: usize, i: usize, stop: usize, ch: usize) -> [f64; 16] {
-    let mut out = [0.0; 16];
-    for (at, base) in [(0, 8 * ch), (8, 16 + 8 * ch)] {
-        for k in 0..8 {
+/// `ch`, order by order.
+fn block_part(
+    moments: &[[[f64; 16]; FOLLOW_ORDER]],
+    first: usize,
+    i: usize,
+    stop: usize,
+    ch: usize,
+) -> [[f64; 8]; FOLLOW_ORDER] {
+    let top = &moments[stop - 1];
+    std::array::from_fn(|n| {
+        std::array::from_fn(|k| {
             let low = if i > first {
-                moments[i - 1][base + k]
+                moments[i - 1][n][8 * ch + k]
             } else {
                 0.0
             };
-            out[at + k] = moments[stop - 1][base + k] - low;
-        }
-    }
-    out
+            top[n][8 * ch + k] - low
+        })
+    })
 }
 
 /// Two 16-value slices side by side: a table node's values and derivatives.
