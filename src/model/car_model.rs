@@ -529,17 +529,19 @@ impl Plant {
     /// The right-hand side at state `x`, speed V (m/s) and pitch moment (N·m), with the
     /// preview kernel as last prepared by [`Plant::ensure_preview`].
     fn evaluate(&self, x: &[f64; N_STATES], speed: f64, moment: f64) -> Eval {
-        self.evaluate_given(x, speed, moment, None)
+        self.evaluate_given(x, speed, moment, None, &mut [0; 2])
     }
 
     /// [`Plant::evaluate`] with the preview feed-forward (N) given when it is known already
-    /// (None: from the front wheel's position in `x`).
+    /// (None: from the front wheel's position in `x`), and the road segments [front, rear]
+    /// the wheels were last found on (a hint, updated; any value is safe).
     fn evaluate_given(
         &self,
         x: &[f64; N_STATES],
         speed: f64,
         moment: f64,
         feedforward: Option<[f64; 2]>,
+        road_hints: &mut [usize; 2],
     ) -> Eval {
         let mut mech = MechState::zeros();
         for i in 0..8 {
@@ -551,7 +553,7 @@ impl Plant {
         let road = road_source::under_wheels(
             self.profile,
             &self.road,
-            road_ahead,
+            |road, x, wheel| road_ahead_near(road, x, &mut road_hints[wheel]),
             (front, rear),
             speed,
             &self.external,

@@ -108,11 +108,12 @@ impl ExternalRoad {
 
 /// Road heights (m) and rates (m/s) under the wheels at `front`/`rear` (m) and speed V (m/s):
 /// from `road` for the table and generated profiles (through `ahead`, the segment choice of
-/// the right-hand side), else the `external` inputs.
+/// the right-hand side, given the road, a distance and the wheel: 0 front, 1 rear), else the
+/// `external` inputs.
 pub fn under_wheels(
     profile: RoadProfile,
     road: &Road,
-    ahead: fn(&Road, f64) -> (f64, f64),
+    mut ahead: impl FnMut(&Road, f64, usize) -> (f64, f64),
     (front, rear): (f64, f64),
     speed: f64,
     external: &RoadInput,
@@ -120,8 +121,8 @@ pub fn under_wheels(
     if profile == RoadProfile::Inputs {
         return *external;
     }
-    let (y1, slope1) = ahead(road, front);
-    let (y2, slope2) = ahead(road, rear);
+    let (y1, slope1) = ahead(road, front, 0);
+    let (y2, slope2) = ahead(road, rear, 1);
     RoadInput {
         height: [y1, y2],
         rate: [speed * slope1, speed * slope2],

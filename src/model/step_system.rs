@@ -118,6 +118,14 @@ impl solver::System<N_STATES> for StepSystem<'_> {
         let [v, m] = self.inputs_at(t);
         self.plant.external = self.road.at(t - self.t0);
         let feedforward = self.feedforward_at(t, v);
-        self.plant.evaluate_given(x, v, m, feedforward).dx
+        // The wheels move on by less than a road segment from stage to stage: start the
+        // segment search where they were.
+        let mut hints = self.plant.road_hints;
+        let dx = self
+            .plant
+            .evaluate_given(x, v, m, feedforward, &mut hints)
+            .dx;
+        self.plant.road_hints = hints;
+        dx
     }
 }
