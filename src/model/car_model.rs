@@ -7,6 +7,7 @@ use super::damper::{self, DamperMode};
 use super::halfcar::{Corners, Forces, HalfCar, MechState, RATE, RoadInput};
 use super::params::{self, ControlParams, VehicleParams};
 use super::preview::PreviewController;
+use super::preview_costate::{Costate, CostateEnds};
 use super::road::Road;
 use super::road_source::{self, ExternalRoad, RoadProfile};
 use super::stepper::{self, ExactStepper, LinearLaw};
@@ -23,6 +24,8 @@ use step_system::{StageFeedforward, StepSystem};
 mod linearize;
 #[path = "output_rates.rs"]
 mod output_rates;
+#[path = "preview_steps.rs"]
+mod preview_steps;
 #[cfg(test)]
 #[path = "road_inputs_tests.rs"]
 mod road_inputs_tests;
@@ -133,6 +136,8 @@ struct Plant {
     /// The road segments the wheels [front, rear] were last found on (a cache for
     /// [`road_ahead_near`], checked at every use).
     road_hints: [usize; 2],
+    /// The same for the preview lines [windows' far end, front wheel, rear wheel].
+    window_hints: [usize; 3],
     controller: Option<PreviewController>,
     /// Speed (m/s) the controller's preview kernel was last prepared for; NaN = not prepared.
     preview_speed: f64,
@@ -146,6 +151,14 @@ struct Plant {
     displacement_bound: f64,
     /// The exact passive discretisation last used (derived data, see [`ExactStepper`]).
     exact: ExactStepper,
+    /// The preview costate where the last exact step with a breakpoint in a window ended.
+    costate: Option<Costate>,
+    /// The costate's jumps and window-end forces for the last speed asked (derived data).
+    costate_ends: Option<CostateEnds>,
+    /// The pieces of the step in progress, allocated with the instance (a 6 kB array
+    /// initialised on the stack at every step across breakpoints cost more than the rest of
+    /// the step's bookkeeping).
+    pieces: Box<[stepper::Piece; stepper::MAX_PIECES]>,
 }
 
 /// One evaluation of the right-hand side with the intermediate quantities the outputs need.
@@ -170,6 +183,7 @@ impl Plant {
             external: ExternalRoad::default().at(0.0),
             rough: None,
             road_hints: [0; 2],
+            window_hints: [0; 3],
             controller: None,
             preview_speed: f64::NAN,
             static_loads: vehicle.static_tire_loads(),
@@ -182,6 +196,9 @@ impl Plant {
             },
             displacement_bound: DISPLACEMENT_MARGIN,
             exact: ExactStepper::default(),
+            costate: None,
+            costate_ends: None,
+            pieces: Box::new([stepper::Piece::default(); stepper::MAX_PIECES]),
         }
     }
 
@@ -239,6 +256,8 @@ impl Plant {
         self.static_loads = vehicle.static_tire_loads();
         self.control = control;
         self.exact.invalidate();
+        self.costate = None;
+        self.costate_ends = None;
         // Wheelbase or preview distance may have changed: prepare the kernel again on next use.
         self.preview_speed = f64::NAN;
     }
@@ -294,6 +313,7 @@ impl Plant {
         moment: [f64; 2],
         speed_rate: f64,
     ) -> Option<[f64; N_STATES]> {
+        let carried = self.costate.take();
         if speed_rate != 0.0 {
             return None;
         }
@@ -309,7 +329,18 @@ impl Plant {
             // do_step has put the inputs at the step's start here.
             let road = self.external;
             let e = self.exact.step(
-                &self.car, &self.wk, law, h, speed, &mech, &wk, &road, moment, [0.0; 2], limit,
+                &self.car,
+                &self.wk,
+                law,
+                h,
+                speed,
+                &mech,
+                &wk,
+                &road,
+                moment,
+                [0.0; 2],
+                &mut [0.0; 8],
+                limit,
             )?;
             return Some(exact_result(x, &e, travel));
         }
@@ -329,7 +360,8 @@ impl Plant {
             // Every window lies within [rear wheel, front wheel + preview] over the step.
             let ahead = front + travel + self.control.preview_distance.max(0.0);
             if self.crosses_breakpoint(front - wheelbase - SEGMENT_LOOKAHEAD, ahead) {
-                return None;
+                let span = Span { h, speed, moment };
+                return self.preview_across_breakpoints(x, span, carried);
             }
         }
         let (law, limit) = linear_law(self.mode, self.controller.as_ref(), &self.control)?;
@@ -348,6 +380,7 @@ impl Plant {
             &road,
             moment,
             feedforward,
+            &mut [0.0; 8],
             limit,
         )?;
         Some(exact_result(x, &e, travel))
@@ -387,14 +420,7 @@ impl Plant {
         if depth >= MAX_HALVINGS {
             return None;
         }
-        let h = 0.5 * span.h;
-        let [m, dm] = span.moment;
-        let first = Span { h, ..span };
-        let second = Span {
-            h,
-            moment: [m + dm * h, dm],
-            ..span
-        };
+        let (first, second) = span.halves();
         let mid = self.passive_span(x, first, depth + 1)?;
         self.passive_span(&mid, second, depth + 1)
     }
@@ -425,7 +451,7 @@ impl Plant {
         let Span { h, speed, moment } = span;
         let n = times.len();
         let travel = speed * h;
-        let mut pieces = [stepper::Piece::default(); stepper::MAX_PIECES];
+        let pieces = &mut self.pieces;
         for k in 0..=n {
             let start = if k == 0 { 0.0 } else { times[k - 1] };
             let end = if k == n { h } else { times[k] };
@@ -438,19 +464,26 @@ impl Plant {
                 road.height[i] = y - slope * speed * 0.5 * (end - start);
                 road.rate[i] = speed * slope;
             }
-            pieces[k] = stepper::Piece { start, road };
+            pieces[k] = stepper::Piece {
+                start,
+                road,
+                ..Default::default()
+            };
         }
         let mech: [f64; 8] = std::array::from_fn(|i| x[i]);
         let wk: [f64; WK_STATES] = std::array::from_fn(|i| x[COMFORT + i]);
-        let e = self.exact.passive_pieces(
+        let e = self.exact.pieces(
             &self.car,
             &self.wk,
+            LinearLaw::Passive,
             h,
             speed,
             &mech,
             &wk,
-            &pieces[..=n],
+            &self.pieces[..=n],
             moment,
+            &mut [0.0; 8],
+            f64::INFINITY,
         )?;
         Some(exact_result(x, &e, travel))
     }
@@ -489,6 +522,34 @@ impl Plant {
         // Two ascending runs, one per wheel, merged in place (no allocation).
         times[..n].sort_unstable_by(f64::total_cmp);
         Some(n)
+    }
+
+    /// Where RK4 substeps of a constant-speed step of `h` s at `speed` from `x` stop around the
+    /// wheels' kinks (into `cuts`, ascending, inside (0, h)): 0.5 nm of travel before and after
+    /// each, as the road lookup places it, so every stage but those of the 1 nm substep across
+    /// it sees the segment its substep lies on. Their number; 0 when there are too many (the
+    /// substeps then run straight through, as before).
+    fn kink_cuts(&self, x: &[f64; N_STATES], h: f64, speed: f64, cuts: &mut [f64]) -> usize {
+        if self.profile == RoadProfile::Inputs || speed.is_nan() || speed <= 0.0 {
+            return 0;
+        }
+        let front = self.control.start_position + x[DISTANCE];
+        let wheels = [front, front - self.car.params.wheelbase()];
+        let mut times = [0.0; stepper::MAX_PIECES - 1];
+        let Some(n) = self.breakpoint_times(wheels, speed * h, speed, &mut times) else {
+            return 0;
+        };
+        let half = 0.5 * SEGMENT_LOOKAHEAD / speed;
+        let mut m = 0;
+        for &t in &times[..n] {
+            for c in [t - half, t + half] {
+                if c > 0.0 && c < h && m < cuts.len() {
+                    cuts[m] = c;
+                    m += 1;
+                }
+            }
+        }
+        m
     }
 
     /// Whether a speed ramp from `speeds[0]` to `speeds[1]` (m/s, linear in time) over `h` s
@@ -694,13 +755,27 @@ fn linear_law<'a>(
     let limit = control.actuator_force_limit;
     match (mode, controller) {
         (DamperMode::Passive, _) => Some((LinearLaw::Passive, f64::INFINITY)),
-        (DamperMode::SelfTuning, Some(c)) => Some((LinearLaw::Feedback(c.gain()), limit)),
+        (DamperMode::SelfTuning, Some(c)) => {
+            Some((LinearLaw::Feedback(exact_controller(c)), limit))
+        }
         (DamperMode::SemiActive, Some(c)) => {
             let damping = [control.damping_min, control.damping_max];
             let regions = [stepper::Region::Demand; 2];
-            Some((LinearLaw::SemiActive(c.gain(), damping, regions), limit))
+            Some((
+                LinearLaw::SemiActive(exact_controller(c), damping, regions),
+                limit,
+            ))
         }
         _ => None,
+    }
+}
+
+/// The preview LQR's maps an exact step needs.
+fn exact_controller(c: &PreviewController) -> stepper::Controller<'_> {
+    stepper::Controller {
+        gain: c.gain(),
+        closed_loop: c.closed_loop(),
+        costate_force: c.costate_maps().0,
     }
 }
 
@@ -738,6 +813,21 @@ struct Span {
     h: f64,
     speed: f64,
     moment: [f64; 2],
+}
+
+impl Span {
+    /// The span's first and second halves.
+    fn halves(self) -> (Span, Span) {
+        let h = 0.5 * self.h;
+        let [m, dm] = self.moment;
+        let first = Span { h, ..self };
+        let second = Span {
+            h,
+            moment: [m + dm * h, dm],
+            ..self
+        };
+        (first, second)
+    }
 }
 
 /// How often a passive step with more breakpoints than the stepper takes at once is halved.
@@ -904,10 +994,10 @@ impl HalfCarModel {
     }
 
     fn state(&self) -> [f64; N_STATES] {
-        // A plain loop: `array::map` is left out of line in do_step (≈ 130 instructions a step).
+        // A plain gather: `STATE_SLOTS.map` compiled to a 140-instruction fallible map.
         let mut x = [0.0; N_STATES];
         for (xi, &s) in x.iter_mut().zip(&STATE_SLOTS) {
-            *xi = self.reals[s];
+            *xi = self.reals.get(s).copied().unwrap_or(f64::NAN);
         }
         x
     }
@@ -1159,6 +1249,14 @@ impl Model for HalfCarModel {
             }
             Some(x) => x,
             None => {
+                // At constant speed the substeps stop at the wheels' kinks (RK4 straddling one
+                // errs by ≈ 1e-4 of the peak there, whatever the step size).
+                let mut cuts = [0.0; 2 * stepper::MAX_PIECES];
+                let n = if dv == 0.0 {
+                    self.plant.kink_cuts(&x0, h, v0, &mut cuts)
+                } else {
+                    0
+                };
                 let mut system = StepSystem {
                     plant: &mut self.plant,
                     t0,
@@ -1167,7 +1265,21 @@ impl Model for HalfCarModel {
                     road: self.external,
                     feedforward: StageFeedforward::default(),
                 };
-                solver::integrate(&mut system, t0, &x0, h, max_step)?
+                let mut x = x0;
+                let mut from = 0.0;
+                for &cut in cuts[..n].iter().chain(&[h]) {
+                    if cut > from {
+                        x = solver::integrate(&mut system, t0 + from, &x, cut - from, max_step)?;
+                        from = cut;
+                    }
+                }
+                if dv == 0.0 {
+                    // The distance of a constant speed, as an exact step would end it (the
+                    // substeps' sum differs in its last bits): the preview costate carried
+                    // across this step belongs to exactly this position.
+                    x[DISTANCE] = x0[DISTANCE] + v0 * h;
+                }
+                x
             }
         };
         stepper::flush_negligible(&mut x, &NOMINALS);
