@@ -17,6 +17,7 @@ use crate::number::num;
 use crate::variables::{Kind, N_INTEGERS, N_REALS, N_STATES, Start, VARIABLES, Variable, slot};
 use nalgebra::SMatrix;
 use std::path::{Path, PathBuf};
+use step_system::{StageFeedforward, StepSystem};
 
 // Children, so they reach the model's private parts without widening its API.
 #[path = "linearize.rs"]
@@ -32,6 +33,8 @@ mod road_inputs_tests;
 mod set_values;
 #[path = "snapshot.rs"]
 pub mod snapshot;
+#[path = "step_system.rs"]
+mod step_system;
 
 /// Real-store slots of the continuous states, in state-vector order
 /// `[z, θ, zu1, zu2, ż, θ̇, żu1, żu2, distance_travelled, heave_acceleration_energy,
@@ -156,6 +159,9 @@ struct Plant {
     /// initialised on the stack at every step across breakpoints cost more than the rest of
     /// the step's bookkeeping).
     pieces: Box<[stepper::Piece; stepper::MAX_PIECES]>,
+    /// The kink times and cuts of an RK4 fallback step ([`Plant::kink_cuts`]), allocated
+    /// with the instance.
+    kinks: Vec<f64>,
 }
 
 /// One evaluation of the right-hand side with the intermediate quantities the outputs need.
@@ -198,6 +204,7 @@ impl Plant {
             costate: None,
             costate_ends: None,
             pieces: Box::new([stepper::Piece::default(); stepper::MAX_PIECES]),
+            kinks: vec![0.0; 3 * MAX_KINKS],
         }
     }
 
@@ -286,17 +293,18 @@ impl Plant {
     /// preparation, and for every speed between `speeds.0` and `speeds.1` (m/s): the block
     /// sums are skipped when no preview window can use them there, and those built for a
     /// nearby speed are kept and followed to the speed of each evaluation (a ramp's substep).
-    fn ensure_preview_between(&mut self, speeds: (f64, f64), fronts: (f64, f64)) {
+    /// True when the preparation changed (see `PreviewController::set_preview_between`).
+    fn ensure_preview_between(&mut self, speeds: (f64, f64), fronts: (f64, f64)) -> bool {
         if self.mode == DamperMode::Passive {
-            return;
-        }
-        if let Some(c) = self.controller.as_mut() {
-            let (road, wheelbase) = (&self.road, self.car.params.wheelbase());
-            let preview = self.control.preview_distance;
-            c.set_preview_between(road, speeds, preview, wheelbase, fronts);
+            return false;
         }
         // The preparation may be partial: the next ensure_preview must look again.
         self.preview_speed = f64::NAN;
+        self.controller.as_mut().is_some_and(|c| {
+            let (road, wheelbase) = (&self.road, self.car.params.wheelbase());
+            let preview = self.control.preview_distance;
+            c.set_preview_between(road, speeds, preview, wheelbase, fronts)
+        })
     }
 
     /// The state after an exact step of `h` s (see [`stepper`]), or None where the step needs
@@ -527,14 +535,18 @@ impl Plant {
     /// each, as the road lookup places it, so every stage but those of the 1 nm substep across
     /// it sees the segment its substep lies on. Their number; 0 when there are too many (the
     /// substeps then run straight through, as before).
-    fn kink_cuts(&self, x: &[f64; N_STATES], h: f64, speed: f64, cuts: &mut [f64]) -> usize {
+    fn kink_cuts(&self, x: &[f64; N_STATES], h: f64, speed: f64, buffer: &mut [f64]) -> usize {
         if self.profile == RoadProfile::Inputs || speed.is_nan() || speed <= 0.0 {
+            return 0;
+        }
+        if buffer.len() < 3 * MAX_KINKS {
             return 0;
         }
         let front = self.control.start_position + x[DISTANCE];
         let wheels = [front, front - self.car.params.wheelbase()];
-        let mut times = [0.0; MAX_KINKS];
-        let Some(n) = self.breakpoint_times(wheels, speed * h, speed, &mut times) else {
+        // The kink times in the buffer's last third, the cuts written before them.
+        let (cuts, times) = buffer.split_at_mut(2 * MAX_KINKS);
+        let Some(n) = self.breakpoint_times(wheels, speed * h, speed, times) else {
             return 0;
         };
         let half = 0.5 * SEGMENT_LOOKAHEAD / speed;
@@ -585,24 +597,6 @@ impl Plant {
         }
     }
 
-    /// The controller's unsaturated demand −K·xr + u_ff (N) for mechanical state `mech` on
-    /// `road` with the front wheel at `front` (m) and speed `speed` (m/s); 0 without one.
-    fn demand(&self, mech: &MechState, road: &RoadInput, front: f64, speed: f64) -> [f64; 2] {
-        match self.controller.as_ref() {
-            Some(c) => {
-                let xr = self.car.relative_state(mech, road);
-                if self.profile.previews() {
-                    c.demand(&xr, &self.road, front, speed)
-                } else {
-                    // Nothing ahead to preview: the LQR feedback alone.
-                    let fb = -(c.gain() * xr);
-                    [fb[0], fb[1]]
-                }
-            }
-            None => [0.0; 2],
-        }
-    }
-
     /// The functions whose signs select the damper law's branch in evaluation `e`, for the
     /// RK4 fallback to stop at their switches: |demand| − the actuator limit per corner, and
     /// (semi-active) the relative velocities v and d + c_min·v, d + c_max·v of the saturated
@@ -631,6 +625,20 @@ impl Plant {
     /// The right-hand side at state `x`, speed V (m/s) and pitch moment (N·m), with the
     /// preview kernel as last prepared by [`Plant::ensure_preview`].
     fn evaluate(&self, x: &[f64; N_STATES], speed: f64, moment: f64) -> Eval {
+        self.evaluate_given(x, speed, moment, None, &mut [0; 2])
+    }
+
+    /// [`Plant::evaluate`] with the preview feed-forward (N) given when it is known already
+    /// (None: from the front wheel's position in `x`), and the road segments [front, rear]
+    /// the wheels were last found on (a hint, updated; any value is safe).
+    fn evaluate_given(
+        &self,
+        x: &[f64; N_STATES],
+        speed: f64,
+        moment: f64,
+        feedforward: Option<[f64; 2]>,
+        road_hints: &mut [usize; 2],
+    ) -> Eval {
         let mut mech = MechState::zeros();
         for i in 0..8 {
             mech[i] = x[i];
@@ -641,7 +649,7 @@ impl Plant {
         let road = road_source::under_wheels(
             self.profile,
             &self.road,
-            road_ahead,
+            |road, x, wheel| road_ahead_near(road, x, &mut road_hints[wheel]),
             (front, rear),
             speed,
             &self.external,
@@ -651,9 +659,19 @@ impl Plant {
             mech[RATE] + l1 * mech[RATE + 1] - mech[RATE + 2],
             mech[RATE] - l2 * mech[RATE + 1] - mech[RATE + 3],
         ];
-        let demand = match self.mode {
-            DamperMode::Passive => [0.0; 2],
-            _ => self.demand(&mech, &road, front, speed),
+        let demand = match (self.mode, self.controller.as_ref()) {
+            (DamperMode::Passive, _) | (_, None) => [0.0; 2],
+            (_, Some(c)) => {
+                let xr = self.car.relative_state(&mech, &road);
+                let fb = -(c.gain() * xr);
+                // Nothing ahead to preview (road inputs): the LQR feedback alone.
+                let ff = match feedforward {
+                    Some(ff) => ff,
+                    None if self.profile.previews() => c.feedforward_at(&self.road, front, speed),
+                    None => [0.0; 2],
+                };
+                [fb[0] + ff[0], fb[1] + ff[1]]
+            }
         };
         let saturated = damper::saturate(demand, self.control.actuator_force_limit);
         let u = match self.mode {
@@ -870,75 +888,6 @@ const SEGMENT_LOOKAHEAD: f64 = 1e-9;
 /// so a wheel on (or a hair before) a breakpoint sees the road it is driving onto.
 fn road_ahead(road: &Road, x: f64) -> (f64, f64) {
     road_ahead_near(road, x, &mut 0)
-}
-
-/// The plant over one communication step, with the inputs interpolated linearly in time.
-struct StepSystem<'a> {
-    plant: &'a mut Plant,
-    /// Start of the communication step, s.
-    t0: f64,
-    /// vehicle_speed (m/s) and pitch_moment (N·m) at t0.
-    inputs: [f64; 2],
-    /// Their time derivatives for this step (m/s², N·m/s).
-    rates: [f64; 2],
-    /// The input road at t0 and its rates (profile `Inputs`).
-    road: ExternalRoad,
-    /// The last evaluation [`solver::System::switching`] made: (t, x, dx/dt).
-    last: Option<(f64, [f64; N_STATES], [f64; N_STATES])>,
-}
-
-impl StepSystem<'_> {
-    fn inputs_at(&self, t: f64) -> [f64; 2] {
-        let tau = t - self.t0;
-        [
-            self.inputs[0] + self.rates[0] * tau,
-            self.inputs[1] + self.rates[1] * tau,
-        ]
-    }
-}
-
-impl solver::System<N_STATES> for StepSystem<'_> {
-    fn begin_substep(&mut self, t: f64, h: f64, x: &[f64; N_STATES]) {
-        // While the speed ramps, the preview is prepared for the substep's range of speeds:
-        // the road's block sums (one kernel lookup per breakpoint) are built for a speed near
-        // them and each evaluation carries them to its exact V(t) (see
-        // `PreviewController::set_preview_between`), so they are rebuilt only every few
-        // milliseconds of a ramp. They are built only while a preview window can reach a
-        // slope change from the positions the front wheel takes in this substep (at most
-        // h·max V ahead; V is linear in t).
-        if self.rates[0] != 0.0 {
-            let (v0, v1) = (self.inputs_at(t)[0], self.inputs_at(t + h)[0]);
-            let reach = h * v0.max(v1);
-            let front = self.plant.control.start_position + x[DISTANCE];
-            self.plant
-                .ensure_preview_between((v0, v1), (front, front + reach));
-        }
-    }
-
-    fn rate(&mut self, t: f64, x: &[f64; N_STATES]) -> [f64; N_STATES] {
-        // The switching functions at a substep's end evaluated the rate there: the next
-        // substep's first stage.
-        if let Some((ct, cx, dx)) = &self.last
-            && *ct == t
-            && cx == x
-        {
-            return *dx;
-        }
-        let [v, m] = self.inputs_at(t);
-        self.plant.external = self.road.at(t - self.t0);
-        self.plant.evaluate(x, v, m).dx
-    }
-
-    fn switching(&mut self, t: f64, x: &[f64; N_STATES]) -> Option<[f64; solver::SWITCHES]> {
-        if self.plant.mode == DamperMode::Passive {
-            return None;
-        }
-        let [v, m] = self.inputs_at(t);
-        self.plant.external = self.road.at(t - self.t0);
-        let e = self.plant.evaluate(x, v, m);
-        self.last = Some((t, *x, e.dx));
-        self.plant.law_switches(&e)
-    }
 }
 
 /// The K matrix written for a log message, N per unit of the relative state.
@@ -1345,7 +1294,9 @@ impl Model for HalfCarModel {
             None => {
                 // At constant speed the substeps stop at the wheels' kinks (RK4 straddling one
                 // errs by ≈ 1e-4 of the peak there, whatever the step size).
-                let mut cuts = [0.0; 2 * MAX_KINKS];
+                // The instance's buffer: 24 kB zeroed on the stack at every such step cost
+                // more than the step's arithmetic.
+                let mut cuts = std::mem::take(&mut self.plant.kinks);
                 let n = if dv == 0.0 {
                     self.plant.kink_cuts(&x0, h, v0, &mut cuts)
                 } else {
@@ -1357,6 +1308,7 @@ impl Model for HalfCarModel {
                     inputs: [v0, m0],
                     rates: [dv, dm],
                     road: self.external,
+                    feedforward: StageFeedforward::default(),
                     last: None,
                 };
                 let mut x = x0;
@@ -1375,6 +1327,7 @@ impl Model for HalfCarModel {
                     }
                     from = from.max(cut);
                 }
+                self.plant.kinks = cuts;
                 if dv == 0.0 {
                     // The distance of a constant speed, as an exact step would end it (the
                     // substeps' sum differs in its last bits): the preview costate carried

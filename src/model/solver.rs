@@ -89,7 +89,7 @@ fn locate_switch<const N: usize>(
     let (mut a, mut fa, mut b, mut fb) = (0.0, s0[i], h, s1[i]);
     let mut side = 0;
     for _ in 0..LOCATE_ITERATIONS {
-        if b - a <= 1e-10 * h {
+        if b - a <= 1e-7 * h {
             break;
         }
         let c = (a * fb - b * fa) / (fb - fa);
@@ -157,7 +157,7 @@ pub fn integrate<const N: usize>(
     let end = t0 + h;
     let mut x = *x0;
     let mut t = t0;
-    let mut s0 = f.switching(t0, x0);
+    let mut s0 = None;
     for k in 1..=n {
         let t_next = if k == n {
             end
@@ -165,6 +165,10 @@ pub fn integrate<const N: usize>(
             t0 + h * (k as f64 / n as f64)
         };
         f.begin_substep(t, t_next - t, &x);
+        if k == 1 {
+            // After begin_substep: the system may prepare what the functions read.
+            s0 = f.switching(t0, x0);
+        }
         let next = rk4_step(f, t, &x, t_next - t);
         let s1 = f.switching(t_next, &next);
         // A switch inside the substep: RK4 across the kink it puts in the rate loses its
