@@ -40,11 +40,13 @@ fn bool_of(value: fmi2Boolean) -> bool {
     value != 0
 }
 
-/// The variables of one fmi2 type family, sorted by value reference for binary search: the
-/// Get/Set paths run every communication step and must not scan the whole table.
+/// The variables of each fmi2 type family, indexed by value reference: the Get/Set paths
+/// run every communication step (a sweep asks for several outputs per step), and a table
+/// lookup costs a tenth of a binary search. The references are small and dense (the
+/// generated table numbers them from 0, a few hundred in all), so each table is short.
 #[derive(Debug)]
 struct VariableIndex {
-    families: [Vec<(u32, &'static Variable)>; 4],
+    families: [Vec<Option<&'static Variable>>; 4],
 }
 
 fn family(kind: Kind) -> usize {
@@ -58,21 +60,23 @@ fn family(kind: Kind) -> usize {
 
 impl VariableIndex {
     fn new() -> Self {
-        let mut families: [Vec<(u32, &'static Variable)>; 4] = Default::default();
+        let mut families: [Vec<Option<&'static Variable>>; 4] = Default::default();
         for v in VARIABLES.iter() {
-            families[family(v.kind)].push((v.value_reference, v));
-        }
-        for f in &mut families {
-            f.sort_by_key(|&(vr, _)| vr);
+            let f = &mut families[family(v.kind)];
+            let i = v.value_reference as usize;
+            if f.len() <= i {
+                f.resize(i + 1, None);
+            }
+            f[i] = Some(v);
         }
         Self { families }
     }
 
     fn find(&self, kind: Kind, vr: u32) -> Option<&'static Variable> {
-        let f = &self.families[family(kind)];
-        f.binary_search_by_key(&vr, |&(r, _)| r)
-            .ok()
-            .map(|i| f[i].1)
+        self.families[family(kind)]
+            .get(usize::try_from(vr).ok()?)
+            .copied()
+            .flatten()
     }
 }
 
@@ -358,7 +362,7 @@ impl<M: Model> Instance<M> {
     /// The logging setup is the host's and stays.
     pub fn reset(&mut self) -> Outcome {
         self.check(Function::Reset)?;
-        self.model = M::new(self.resources.clone());
+        self.model.reset(self.resources.clone());
         self.state = State::Instantiated;
         self.start_time = 0.0;
         self.stop_time = None;
@@ -1405,6 +1409,30 @@ pub(crate) mod tests {
                 .contains("fmi2SetTime is not available in Co-Simulation")
         );
         assert_eq!(i.state(), State::Instantiated);
+    }
+
+    #[test]
+    fn the_index_finds_every_variable_by_family_and_nothing_else() {
+        let index = VariableIndex::new();
+        for v in VARIABLES.iter() {
+            let found = index.find(v.kind, v.value_reference).map(|f| f.name);
+            assert_eq!(found, Some(v.name), "{} ({:?})", v.name, v.kind);
+        }
+        // Enumerations share the Integer functions' family.
+        let mode = by_name("damper_mode").unwrap();
+        assert_eq!(
+            index
+                .find(Kind::Integer, mode.value_reference)
+                .map(|v| v.name),
+            Some("damper_mode")
+        );
+        assert!(index.find(Kind::Real, mode.value_reference).is_none());
+        assert!(index.find(Kind::Boolean, 0).is_none());
+        assert!(index.find(Kind::Real, u32::MAX).is_none());
+        // The tables are indexed by reference: they stay small only while the references
+        // do (a few per variable; the generated table numbers them densely).
+        let slots: usize = index.families.iter().map(Vec::len).sum();
+        assert!(slots <= 8 * VARIABLES.len(), "{slots} slots");
     }
 
     #[test]

@@ -8,10 +8,11 @@ use super::halfcar::{Corners, Forces, HalfCar, MechState, RATE, RoadInput};
 use super::params::{self, ControlParams, VehicleParams};
 use super::preview::PreviewController;
 use super::preview_costate::{Costate, CostateEnds};
+use super::reuse::Reused;
 use super::road::Road;
 use super::road_source::{self, ExternalRoad, RoadProfile};
 use super::stepper::{self, ExactStepper, LinearLaw};
-use super::stiffness::{self, StepLimit};
+use super::stiffness::StepLimit;
 use super::{Model, solver};
 use crate::number::num;
 use crate::variables::{Kind, N_INTEGERS, N_REALS, N_STATES, Start, VARIABLES, Variable, slot};
@@ -875,6 +876,8 @@ pub struct HalfCarModel {
     external: ExternalRoad,
     outputs_valid: bool,
     messages: Vec<String>,
+    /// The road table and controller design of earlier runs, kept across fmi2Reset.
+    reused: Reused,
 }
 
 impl HalfCarModel {
@@ -904,9 +907,13 @@ impl HalfCarModel {
         let profile = RoadProfile::from_value(self.integers[slot::ROAD_PROFILE])?;
         // Synthesised in every mode so a switch to self_tuning at run time needs no design.
         let car = HalfCar::new(vehicle);
-        let controller = PreviewController::synthesize(&car.relative_model(), &control.weights)
+        let controller = self
+            .reused
+            .controller(&car.relative_model(), &control.weights)
             .map_err(|e| format!("cannot synthesise the self-tuning controller: {e}"))?;
-        let limit = stiffness::step_limit(&self.reals, Some(controller.closed_loop()))?;
+        let limit = self
+            .reused
+            .step_limit(&self.reals, controller.closed_loop())?;
         let message = format!("synthesised LQR, K = {}", format_gain(controller.gain()));
         let mut plant = Plant::new(vehicle, control, mode);
         plant.set_road(road);
@@ -951,7 +958,7 @@ impl HalfCarModel {
         self.plant.controller.as_ref().map(|c| *c.gain())
     }
 
-    fn load_road(&self) -> Result<Road, String> {
+    fn load_road(&mut self) -> Result<Road, String> {
         let name = self
             .strings
             .get(slot::ROAD_TABLE)
@@ -977,8 +984,8 @@ impl HalfCarModel {
         };
         let text = std::fs::read_to_string(&path)
             .map_err(|e| format!("road_table '{name}': cannot read {}: {e}", path.display()))?;
-        Road::parse(&text, &path.display().to_string())
-            .map_err(|e| format!("road_table '{name}': {e}"))
+        let road = self.reused.road(&text, &path.display().to_string());
+        road.map_err(|e| format!("road_table '{name}': {e}"))
     }
 
     fn state(&self) -> [f64; N_STATES] {
@@ -1055,7 +1062,14 @@ impl Model for HalfCarModel {
             },
             outputs_valid: false,
             messages: Vec::new(),
+            reused: Reused::default(),
         }
+    }
+
+    fn reset(&mut self, resources: Option<PathBuf>) {
+        let reused = std::mem::take(&mut self.reused);
+        *self = Self::new(resources);
+        self.reused = reused;
     }
 
     fn get_real(&mut self, slot: usize) -> f64 {

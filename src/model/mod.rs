@@ -10,6 +10,7 @@ pub mod lqr;
 pub mod params;
 pub mod preview;
 pub mod preview_costate;
+pub mod reuse;
 pub mod road;
 pub mod road_source;
 pub mod solver;
@@ -33,6 +34,13 @@ pub trait Model: Clone + Send + 'static {
     /// A model with every variable at its start value. `resources` is the folder that relative
     /// file names (the road table) are resolved against, if the host gave one.
     fn new(resources: Option<PathBuf>) -> Self;
+
+    /// Back to [`Model::new`]'s model, for fmi2Reset. A model may keep data derived from
+    /// inputs it compares again before any use (a parsed table, a controller design), so
+    /// that runs after a reset need not derive them anew.
+    fn reset(&mut self, resources: Option<PathBuf>) {
+        *self = Self::new(resources);
+    }
 
     /// Reads a Real; outputs are brought up to date first.
     fn get_real(&mut self, slot: usize) -> f64;

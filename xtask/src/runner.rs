@@ -258,7 +258,11 @@ impl Runner {
         let mut series = Series {
             time: Vec::with_capacity(n + 1),
             names: self.names.clone(),
-            columns: vec![Vec::with_capacity(n + 1); self.names.len()],
+            // Not `vec![Vec::with_capacity(n + 1); len]`: its clones would come without the
+            // capacity and grow by doubling, copying each column a dozen times a run.
+            columns: (0..self.names.len())
+                .map(|_| Vec::with_capacity(n + 1))
+                .collect(),
         };
         let mut values = vec![0.0; self.outputs.len()];
         let mut record = |inst: &mut Instance, t: f64| -> Result<()> {

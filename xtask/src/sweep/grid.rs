@@ -74,6 +74,8 @@ pub struct Axis {
     pub vr: u32,
     /// Its values in order.
     pub values: Values,
+    /// Whether the variable is an input (else a parameter): see [`Grid::run_at`].
+    pub input: bool,
 }
 
 /// Every combination of the axes' values.
@@ -108,6 +110,27 @@ impl Grid {
             .collect();
         out.reverse();
         out
+    }
+
+    /// The grid index of the `k`-th run the workers take: the parameters' axes vary slowest
+    /// and the inputs' fastest, each group in axis order. An FMU derives its designs from
+    /// parameters at initialisation and may keep them across fmi2Reset while they stay equal
+    /// (this FMU keeps its last LQR design), so runs that share every parameter go one after
+    /// another. A permutation of `0..len()`: the table stays in grid order.
+    pub fn run_at(&self, k: usize) -> usize {
+        let params = self.axes.iter().enumerate().filter(|(_, a)| !a.input);
+        let inputs = self.axes.iter().enumerate().filter(|(_, a)| a.input);
+        let mut digits = vec![0; self.axes.len()];
+        let mut rest = k;
+        for (i, a) in params.chain(inputs).collect::<Vec<_>>().into_iter().rev() {
+            let n = a.values.len();
+            digits[i] = rest % n;
+            rest /= n;
+        }
+        digits
+            .iter()
+            .zip(&self.axes)
+            .fold(0, |index, (d, a)| index * a.values.len() + d)
     }
 
     /// Run `i` for a person: `run 7 (damper_mode=3, vehicle_speed=2.75)`.
@@ -338,6 +361,7 @@ pub fn axis(md: &ModelInfo, name: &str, values: Values) -> Result<Axis> {
         name: name.into(),
         vr,
         values,
+        input: v.causality == "input",
     })
 }
 

@@ -183,6 +183,41 @@ fn sweep_grid_order_is_first_axis_slowest() {
 }
 
 #[test]
+fn sweep_runs_are_taken_parameters_slowest_and_inputs_fastest() {
+    // Grid order: vehicle_speed (an input) slowest, sprung_mass fastest.
+    let g = build(&[
+        "vehicle_speed=5,10,15",
+        "damper_mode=1,3",
+        "sprung_mass=1500,1600",
+    ])
+    .unwrap();
+    let order: Vec<usize> = (0..g.len()).map(|k| g.run_at(k)).collect();
+    let mut sorted = order.clone();
+    sorted.sort_unstable();
+    assert_eq!(sorted, (0..g.len()).collect::<Vec<_>>(), "a permutation");
+    let point = |i: usize| g.starts(i).into_iter().map(|s| s.value).collect::<Vec<_>>();
+    // Taken: damper_mode slowest, then sprung_mass, vehicle_speed fastest.
+    let expected: Vec<Vec<Value>> = [1, 3]
+        .iter()
+        .flat_map(|&m| {
+            [1500.0, 1600.0].iter().flat_map(move |&kg| {
+                [5.0, 10.0, 15.0].map(|v| vec![Value::Real(v), Value::Integer(m), Value::Real(kg)])
+            })
+        })
+        .collect();
+    assert_eq!(
+        order.iter().map(|&i| point(i)).collect::<Vec<_>>(),
+        expected
+    );
+    // Parameters only: grid order itself.
+    let p = build(&["damper_mode=1,3", "sprung_mass=1500,1600"]).unwrap();
+    assert_eq!(
+        (0..4).map(|k| p.run_at(k)).collect::<Vec<_>>(),
+        [0, 1, 2, 3]
+    );
+}
+
+#[test]
 fn sweep_cli_defaults_and_errors() {
     let o = cli::parse(&strings(&["--set", "damper_mode=1,3", "--stop-time", "2"])).unwrap();
     assert_eq!((o.stop_time, o.step, o.bench), (2.0, 1e-3, false));

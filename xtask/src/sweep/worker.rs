@@ -1,6 +1,7 @@
 //! Runs every point of the grid on worker threads, each with its own FMU instance (reset
-//! between runs), taking the next run from a shared counter so no thread idles while runs
-//! are left; the calling thread collects the results and draws the progress line.
+//! between runs), taking the next run from a shared counter (in [`Grid::run_at`]'s order) so
+//! no thread idles while runs are left; the calling thread collects the results and draws the
+//! progress line.
 
 use super::grid::Grid;
 use super::metrics;
@@ -59,10 +60,11 @@ fn work<T>(job: &Job<T>, id: usize, done: mpsc::Sender<(usize, Outcome<T>)>) {
     let name = format!("sweep_worker_{id}");
     let mut inst: Option<Instance> = None;
     loop {
-        let i = job.next.fetch_add(1, Ordering::Relaxed);
-        if i >= total {
+        let k = job.next.fetch_add(1, Ordering::Relaxed);
+        if k >= total {
             return;
         }
+        let i = job.grid.run_at(k);
         let outcome = match inst
             .take()
             .map_or_else(|| job.runner.instantiate(&name), Ok)
