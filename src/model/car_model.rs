@@ -989,7 +989,9 @@ impl HalfCarModel {
     }
 
     fn state(&self) -> [f64; N_STATES] {
-        STATE_SLOTS.map(|s| self.reals[s])
+        // Not `STATE_SLOTS.map(..)`: that goes through a fallible `try_map` and costs about
+        // 140 instructions per call, on every fmi2GetReal and fmi2DoStep.
+        std::array::from_fn(|i| self.reals[STATE_SLOTS[i]])
     }
 
     fn refresh_outputs(&mut self) {
