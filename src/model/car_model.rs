@@ -1327,10 +1327,17 @@ impl Model for HalfCarModel {
                 };
                 let mut x = x0;
                 let mut from = 0.0;
+                let mut failed = None;
                 for &cut in cuts[..n].iter().chain(&[h]) {
                     let span = cut - from;
                     if span > KINK_SPAN {
-                        x = solver::integrate(&mut system, t0 + from, &x, span, max_step)?;
+                        match solver::integrate(&mut system, t0 + from, &x, span, max_step) {
+                            Ok(next) => x = next,
+                            Err(e) => {
+                                failed = Some(e);
+                                break;
+                            }
+                        }
                     } else if span > 0.0 {
                         // The 1 nm across a kink (0.1 ns at 40 km/h): one Euler step, whose
                         // error ½·|ẍ|·span² (≈ 1e-19 of a state) is below rounding.
@@ -1341,7 +1348,11 @@ impl Model for HalfCarModel {
                     }
                     from = from.max(cut);
                 }
+                // Back before any error returns: the next fallback step needs it.
                 self.plant.kinks = cuts;
+                if let Some(e) = failed {
+                    return Err(e);
+                }
                 if dv == 0.0 {
                     // The distance of a constant speed, as an exact step would end it (the
                     // substeps' sum differs in its last bits): the preview costate carried
