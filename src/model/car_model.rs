@@ -351,12 +351,12 @@ impl Plant {
             )?;
             return Some(exact_result(x, &e, travel));
         }
-        let mut road = RoadInput::default();
-        for (i, p) in [front, front - wheelbase].into_iter().enumerate() {
-            let (y, slope) = road_ahead_near(&self.road, p, &mut self.road_hints[i]);
-            road.height[i] = y;
-            road.rate[i] = speed * slope;
-        }
+        let road = road_under(
+            &self.road,
+            &mut self.road_hints,
+            [front, front - wheelbase],
+            speed,
+        );
         if self.mode == DamperMode::Passive {
             // Only the wheels meet the road: split the step where they cross breakpoints.
             let span = Span { h, speed, moment };
@@ -814,6 +814,18 @@ fn exact_controller(c: &PreviewController) -> stepper::Controller<'_> {
         closed_loop: c.closed_loop(),
         costate_force: c.costate_maps().0,
     }
+}
+
+/// The road heights (m) and rates (m/s) under the wheels at `wheels` (m, [front, rear]) at
+/// `speed` (m/s), found from the segments `hints` they were last on (updated).
+fn road_under(road: &Road, hints: &mut [usize; 2], wheels: [f64; 2], speed: f64) -> RoadInput {
+    let mut under = RoadInput::default();
+    for (i, p) in wheels.into_iter().enumerate() {
+        let (y, slope) = road_ahead_near(road, p, &mut hints[i]);
+        under.height[i] = y;
+        under.rate[i] = speed * slope;
+    }
+    under
 }
 
 /// [`road_ahead`] from the segment `hint` on, which it updates.

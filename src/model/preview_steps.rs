@@ -8,10 +8,9 @@
 
 use super::{
     COMFORT, DISTANCE, MAX_HALVINGS, N_STATES, Plant, SEGMENT_LOOKAHEAD, Span, exact_result,
-    linear_law, road_ahead_near,
+    linear_law, road_ahead_near, road_under,
 };
 use crate::model::comfort::WK_STATES;
-use crate::model::halfcar::RoadInput;
 use crate::model::preview_costate::{Costate, CostateEnds, LOOKAHEAD};
 use crate::model::stepper::{self, LinearLaw};
 use nalgebra::SVector;
@@ -199,12 +198,7 @@ impl Plant {
         let mech: [f64; 8] = std::array::from_fn(|i| x[i]);
         let wk: [f64; WK_STATES] = std::array::from_fn(|i| x[COMFORT + i]);
         let e = if events.n == 0 {
-            let mut road = RoadInput::default();
-            for (i, p) in wheels.into_iter().enumerate() {
-                let (y, slope) = road_ahead_near(&self.road, p, &mut self.road_hints[i]);
-                road.height[i] = y;
-                road.rate[i] = speed * slope;
-            }
+            let road = road_under(&self.road, &mut self.road_hints, wheels, speed);
             let feedforward = ends.end_terms(&self.road, front, &mut self.window_hints);
             self.exact.step(
                 &self.car,
