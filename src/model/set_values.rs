@@ -39,7 +39,6 @@ pub(super) fn set_reals(
     m: &mut HalfCarModel,
     writes: &[(&'static Variable, f64)],
 ) -> Result<(), String> {
-    let mut candidate = m.reals;
     let mut inputs = m.inputs;
     let mut road_heights = m.external.height;
     let mut parameters = false;
@@ -79,23 +78,30 @@ pub(super) fn set_reals(
                 ));
             }
         }
-        candidate[var.slot] = value;
     }
-    if parameters && m.initialized {
-        retune(m, &candidate, writes).map_err(|e| {
-            format!(
-                "{e} (this call set {}; nothing was changed)",
-                written(writes, |x| num(x).to_string())
-            )
-        })?;
-    } else if parameters {
-        // Keep the pre-initialisation outputs consistent with the parameters while they are
-        // valid; full validation happens at exit_initialization.
-        if let Ok((vehicle, control)) = params::from_reals(&candidate) {
+    if parameters {
+        // Only a parameter change needs the whole candidate store (a host sets inputs at
+        // every step: copying the 90 Reals twice per call cost more than the checks).
+        let mut candidate = m.reals;
+        for &(var, value) in writes {
+            candidate[var.slot] = value;
+        }
+        if m.initialized {
+            retune(m, &candidate, writes).map_err(|e| {
+                format!(
+                    "{e} (this call set {}; nothing was changed)",
+                    written(writes, |x| num(x).to_string())
+                )
+            })?;
+        } else if let Ok((vehicle, control)) = params::from_reals(&candidate) {
+            // Keep the pre-initialisation outputs consistent with the parameters while they
+            // are valid; full validation happens at exit_initialization.
             m.plant.set_params(vehicle, control);
         }
     }
-    m.reals = candidate;
+    for &(var, value) in writes {
+        m.reals[var.slot] = value;
+    }
     m.inputs = inputs;
     m.external.height = road_heights;
     m.outputs_valid = false;
