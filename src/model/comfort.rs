@@ -127,6 +127,20 @@ pub struct WeightingFilter {
     b: SVector<f64, WK_STATES>,
     c: SVector<f64, WK_STATES>,
     d: f64,
+    /// The same filter section by section, for the rates: A is mostly zeros (17 of 64
+    /// entries), and the dense product cost more than the rest of an RK4 stage's plant.
+    cascade: [Stage; WK_STATES / 2],
+}
+
+/// One section of the cascade in the state-space form of [`Section::state_space`]:
+/// v′ = w0·w, w′ = w0·(u − v) − a1·w, y = b2·u + cv·v + cw·w.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Stage {
+    w0: f64,
+    a1: f64,
+    b2: f64,
+    cv: f64,
+    cw: f64,
 }
 
 impl WeightingFilter {
@@ -137,7 +151,18 @@ impl WeightingFilter {
         // The input of the current section as a function of the whole state and of u.
         let mut c_in = SVector::<f64, WK_STATES>::zeros();
         let mut d_in = 1.0;
-        for (k, section) in wk_sections().iter().enumerate() {
+        let sections = wk_sections();
+        let cascade = sections.map(|s| {
+            let (_, _, c, b2) = s.state_space();
+            Stage {
+                w0: s.w0,
+                a1: s.a1,
+                b2,
+                cv: c[0],
+                cw: c[1],
+            }
+        });
+        for (k, section) in sections.iter().enumerate() {
             let (ak, bk, ck, dk) = section.state_space();
             let r = 2 * k;
             for i in 0..2 {
@@ -159,6 +184,7 @@ impl WeightingFilter {
             b,
             c: c_in,
             d: d_in,
+            cascade,
         }
     }
 
@@ -190,10 +216,15 @@ impl WeightingFilter {
         zdd: f64,
         dx: &mut [f64; COMFORT_STATES],
     ) -> f64 {
-        let xw = SVector::<f64, WK_STATES>::from_fn(|i, _| x[i]);
-        let dxw = self.a * xw + self.b * zdd;
-        let aw = self.c.dot(&xw) + self.d * zdd;
-        dx[..WK_STATES].copy_from_slice(dxw.as_slice());
+        // Each section is driven by the output of the one before (A·x + B·u, C·x + D·u).
+        let mut u = zdd;
+        for (k, s) in self.cascade.iter().enumerate() {
+            let (v, w) = (x[2 * k], x[2 * k + 1]);
+            dx[2 * k] = s.w0 * w;
+            dx[2 * k + 1] = s.w0 * (u - v) - s.a1 * w;
+            u = s.b2 * u + s.cv * v + s.cw * w;
+        }
+        let aw = u;
         let aw2 = aw * aw;
         dx[WK_STATES] = aw2;
         dx[WK_STATES + 1] = aw2 * aw2;
@@ -202,8 +233,9 @@ impl WeightingFilter {
 
     /// The weighted acceleration a_w (m/s²) for comfort states `x` and input `zdd` (m/s²).
     pub fn output(&self, x: &[f64; COMFORT_STATES], zdd: f64) -> f64 {
-        let xw = SVector::<f64, WK_STATES>::from_fn(|i, _| x[i]);
-        self.c.dot(&xw) + self.d * zdd
+        self.cascade.iter().enumerate().fold(zdd, |u, (k, s)| {
+            s.b2 * u + s.cv * x[2 * k] + s.cw * x[2 * k + 1]
+        })
     }
 }
 
