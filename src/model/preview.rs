@@ -562,14 +562,29 @@ impl PreviewController {
     /// The preview feed-forward force [front, rear] (N) with the front wheel at road distance
     /// `front_position` (m); the rear wheel is one wheelbase behind.
     pub fn feedforward(&self, road: &Road, front_position: f64) -> [f64; 2] {
-        self.window_sums::<false>(road, front_position, None).0
+        self.window_sums::<false>(road, front_position, None, &mut no_hints())
+            .0
     }
 
     /// [`feedforward`](Self::feedforward) at speed `speed` (m/s), which must lie within the
     /// range last given to [`set_preview_between`](Self::set_preview_between) (or be the speed
     /// last prepared): the block sums are carried from their build speed to this one.
     pub fn feedforward_at(&self, road: &Road, front_position: f64, speed: f64) -> [f64; 2] {
-        self.window_sums::<false>(road, front_position, Some(speed))
+        self.feedforward_near(road, front_position, speed, &mut no_hints())
+    }
+
+    /// [`feedforward_at`](Self::feedforward_at) with the breakpoints that bounded the windows
+    /// at the last evaluation (`hints`, updated; any value is safe): a window moves on by a
+    /// breakpoint or less between an integrator's stages, so the bounds are found next to
+    /// them instead of by a search of the whole road.
+    pub fn feedforward_near(
+        &self,
+        road: &Road,
+        front_position: f64,
+        speed: f64,
+        hints: &mut WindowHints,
+    ) -> [f64; 2] {
+        self.window_sums::<false>(road, front_position, Some(speed), hints)
             .0
     }
 
@@ -581,7 +596,7 @@ impl PreviewController {
         road: &Road,
         front_position: f64,
     ) -> ([f64; 2], [f64; 2]) {
-        self.window_sums::<true>(road, front_position, None)
+        self.window_sums::<true>(road, front_position, None, &mut no_hints())
     }
 
     /// The feed-forward (and, if GRADIENT, its gradient at the prepared speed) at `speed`
@@ -591,19 +606,21 @@ impl PreviewController {
         road: &Road,
         front_position: f64,
         speed: Option<f64>,
+        hints: &mut WindowHints,
     ) -> ([f64; 2], [f64; 2]) {
         if let (Some((_, key)), Some(rows)) = (self.blocks.key, self.rows.as_deref()) {
             if key == road_key(road) {
                 // The build speed's path stays free of the following's work.
                 return match speed {
                     Some(v) if v != self.blocks.speed => {
-                        self.block_sums::<GRADIENT, true>(rows, road, front_position, v)
+                        self.block_sums::<GRADIENT, true>(rows, road, front_position, v, hints)
                     }
                     _ => self.block_sums::<GRADIENT, false>(
                         rows,
                         road,
                         front_position,
                         self.blocks.speed,
+                        hints,
                     ),
                 };
             }
@@ -672,6 +689,7 @@ impl PreviewController {
         road: &Road,
         front_position: f64,
         speed: f64,
+        hints: &mut WindowHints,
     ) -> ([f64; 2], [f64; 2]) {
         let b = &self.blocks;
         let pe_all = self.road_costate.as_slice();
@@ -712,7 +730,7 @@ impl PreviewController {
         let slope = road.slopes();
         let n = d.len();
         let slope_before = |k: usize| if k >= 1 && k < n { slope[k - 1] } else { 0.0 };
-        for ch in 0..2 {
+        for (ch, [low_hint, high_hint]) in hints.iter_mut().enumerate() {
             let lo = front_position - b.offset[ch];
             let hi = lo + b.window[ch];
             if b.window[ch] <= 0.0 || hi <= d[0] || lo >= d[n - 1] {
@@ -734,8 +752,8 @@ impl PreviewController {
                 continue;
             }
             // Breakpoints strictly inside (lo, hi), as in the kernel-table loop.
-            let start = d.partition_point(|&x| x <= lo);
-            let end = start + d[start..].partition_point(|&x| x < hi);
+            let start = partition_near(d, low_hint, |x| x <= lo);
+            let end = partition_near(d, high_hint, |x| x < hi);
             let (mut acc, mut acc_rate) = ([0.0; 2], [0.0; 2]);
             if !b.prefix_valid {
                 // Outside the range prepared for: one row lookup per breakpoint, each its own
@@ -774,13 +792,17 @@ impl PreviewController {
                     let tau = (d[first] - lo) * inv_speed;
                     debug_assert!(!follow || b.followable, "block sums without moments");
                     if follow && b.followable {
-                        // The block's sum at 1/V: its Taylor series in η, by Horner's rule.
-                        let m = block_part(&b.moments, first, i, stop, ch);
+                        // The block's sum at 1/V: its Taylor series in η, by Horner's rule, on
+                        // the part in [i, stop) of the block's moment sums. Plain loops: the
+                        // array-building closures they replace were not always inlined.
+                        let top = &b.moments[stop - 1];
+                        let low = (i > first).then(|| &b.moments[i - 1]);
                         for (k, s) in sum.iter_mut().enumerate() {
-                            let series = m
-                                .iter()
-                                .rev()
-                                .fold(0.0, |acc, order| (acc + order[k]) * eta);
+                            let mut series = 0.0;
+                            for n in (0..FOLLOW_ORDER).rev() {
+                                let below = low.map_or(0.0, |l| l[n][8 * ch + k]);
+                                series = (series + (top[n][8 * ch + k] - below)) * eta;
+                            }
                             *s += series;
                         }
                     }
@@ -839,6 +861,40 @@ impl PreviewController {
             DECAY_TIME_CONSTANTS / self.slowest_rate,
         )
     }
+}
+
+/// Per channel, where the last window's breakpoints [inside, after it] began: see
+/// [`PreviewController::feedforward_near`].
+pub type WindowHints = [[usize; 2]; 2];
+
+/// Hints that send [`partition_near`] straight to the search.
+fn no_hints() -> WindowHints {
+    [[usize::MAX; 2]; 2]
+}
+
+/// Steps from the hint [`partition_near`] walks before it searches.
+const NEAR_STEPS: usize = 4;
+
+/// `d.partition_point(|&x| below(x))` for a predicate true then false along `d`, walked to
+/// from `hint` (updated) when that is within [`NEAR_STEPS`] of it, searched for otherwise.
+fn partition_near(d: &[f64], hint: &mut usize, below: impl Fn(f64) -> bool) -> usize {
+    let n = d.len();
+    let mut p = *hint;
+    if p <= n {
+        for _ in 0..NEAR_STEPS {
+            if p > 0 && !below(d[p - 1]) {
+                p -= 1;
+            } else if p < n && below(d[p]) {
+                p += 1;
+            } else {
+                *hint = p;
+                return p;
+            }
+        }
+    }
+    p = d.partition_point(|&x| below(x));
+    *hint = p;
+    p
 }
 
 /// The key that tells `road` apart from other roads cheaply.
@@ -1008,28 +1064,6 @@ fn hermite<const RATE: bool>(nodes: &[[f64; 32]], s: f64, step: f64) -> ([f64; 1
         }
     }
     (value, rate)
-}
-
-/// The part in [i, stop) of the block starting at `first` of the moment sums of channel
-/// `ch`, order by order.
-fn block_part(
-    moments: &[[[f64; 16]; FOLLOW_ORDER]],
-    first: usize,
-    i: usize,
-    stop: usize,
-    ch: usize,
-) -> [[f64; 8]; FOLLOW_ORDER] {
-    let top = &moments[stop - 1];
-    std::array::from_fn(|n| {
-        std::array::from_fn(|k| {
-            let low = if i > first {
-                moments[i - 1][n][8 * ch + k]
-            } else {
-                0.0
-            };
-            top[n][8 * ch + k] - low
-        })
-    })
 }
 
 /// Two 16-value slices side by side: a table node's values and derivatives.

@@ -4,6 +4,7 @@
 
 use super::{DISTANCE, Eval, Plant};
 use crate::model::damper::DamperMode;
+use crate::model::preview::WindowHints;
 use crate::model::road_source::ExternalRoad;
 use crate::model::solver;
 use crate::variables::N_STATES;
@@ -41,6 +42,8 @@ pub(super) struct StageFeedforward {
     recent: [(f64, [f64; 2]); 2],
     /// The entry of `recent` the next evaluation replaces.
     oldest: usize,
+    /// Where the preview windows' breakpoints began at the last evaluation (a search hint).
+    windows: WindowHints,
 }
 
 impl Default for StageFeedforward {
@@ -49,6 +52,7 @@ impl Default for StageFeedforward {
             anchor: [f64::NAN; 3],
             recent: [(f64::NAN, [0.0; 2]); 2],
             oldest: 0,
+            windows: [[0; 2]; 2],
         }
     }
 }
@@ -58,6 +62,7 @@ impl StageFeedforward {
     fn forget(&mut self) {
         *self = Self {
             anchor: self.anchor,
+            windows: self.windows,
             ..Self::default()
         };
     }
@@ -85,7 +90,7 @@ impl StepSystem<'_> {
         let [start, front, start_speed] = cache.anchor;
         debug_assert!(start.is_finite(), "a stage before its substep began");
         let front = front + (t - start) * 0.5 * (start_speed + speed);
-        let u = controller.feedforward_at(&plant.road, front, speed);
+        let u = controller.feedforward_near(&plant.road, front, speed, &mut cache.windows);
         cache.recent[cache.oldest] = (t, u);
         cache.oldest ^= 1;
         Some(u)
