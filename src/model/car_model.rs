@@ -914,13 +914,27 @@ fn format_gain(k: &SMatrix<f64, 2, 8>) -> String {
     format!("[[{}], [{}]]", row(0), row(1))
 }
 
-/// The Real variable stored at `slot`, if any: a scan, for messages and tools only; the
-/// value paths get their `&Variable` from the instance's index.
+/// The Real variable stored at `slot`, if any, for messages and tools (the FMI value paths
+/// get their `&Variable` from the instance's index); by table, since a host-like tool writes
+/// an input before every step.
 fn real_variable(slot: usize) -> Option<&'static Variable> {
-    VARIABLES
-        .iter()
-        .find(|v| v.kind == Kind::Real && v.slot == slot)
+    VARIABLES.get(usize::from(*REAL_AT_SLOT.get(slot)?))
 }
+
+/// Per Real slot, the position in VARIABLES of the first Real variable stored there
+/// (u16::MAX: none), built at compile time.
+static REAL_AT_SLOT: [u16; N_REALS] = {
+    let mut table = [u16::MAX; N_REALS];
+    let mut i = 0;
+    while i < VARIABLES.len() {
+        let v = &VARIABLES[i];
+        if matches!(v.kind, Kind::Real) && v.slot < N_REALS && table[v.slot] == u16::MAX {
+            table[v.slot] = i as u16;
+        }
+        i += 1;
+    }
+    table
+};
 
 /// The half-car FMU's model: value stores, states, road and controller.
 #[derive(Debug, Clone)]
