@@ -578,7 +578,10 @@ impl Plant {
         let front = self.control.start_position + x[DISTANCE];
         let behind = front - self.car.params.wheelbase() - SEGMENT_LOOKAHEAD;
         let ahead = front + travel + self.control.preview_distance.max(0.0);
-        road_ahead(&self.road, behind).1 == 0.0 && !self.crosses_breakpoint(behind, ahead)
+        // The rear wheel's segment at the last step's start is the place to look first.
+        let mut hint = self.road_hints[1];
+        road_ahead_near(&self.road, behind, &mut hint).1 == 0.0
+            && !self.crosses_breakpoint(behind, ahead)
     }
 
     /// Whether a wheel going from `from` to `to` (m) meets a change of road slope on the way,
