@@ -634,7 +634,9 @@ impl Plant {
 
     /// [`Plant::evaluate`] with the preview feed-forward (N) given when it is known already
     /// (None: from the front wheel's position in `x`), and the road segments [front, rear]
-    /// the wheels were last found on (a hint, updated; any value is safe).
+    /// the wheels were last found on (a hint, updated; any value is safe). Inlined so that
+    /// a caller keeping only the rates gets them written in place, not copied out of an Eval.
+    #[inline(always)]
     fn evaluate_given(
         &self,
         x: &[f64; N_STATES],

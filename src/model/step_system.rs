@@ -144,6 +144,7 @@ impl solver::System<N_STATES> for StepSystem<'_> {
 
 impl StepSystem<'_> {
     /// The plant's evaluation at time `t` (s) and state `x`.
+    #[inline(always)]
     fn evaluation(&mut self, t: f64, x: &[f64; N_STATES]) -> Eval {
         let [v, m] = self.inputs_at(t);
         self.plant.external = self.road.at(t - self.t0);
