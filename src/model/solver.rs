@@ -81,11 +81,19 @@ fn locate_switch<const N: usize>(
     s0: &[f64; SWITCHES],
     s1: &[f64; SWITCHES],
 ) -> Option<f64> {
-    // The function whose linear interpolation crosses first.
-    let (i, _) = (0..SWITCHES)
-        .filter(|&i| s0[i].is_finite() && s1[i].is_finite() && (s0[i] > 0.0) != (s1[i] > 0.0))
-        .map(|i| (i, s0[i] / (s0[i] - s1[i])))
-        .min_by(|a, b| a.1.total_cmp(&b.1))?;
+    // The function whose linear interpolation crosses first (the first of equals); a plain
+    // loop, as it runs at every substep and the iterator chain compiled poorly.
+    let mut first: Option<(usize, f64)> = None;
+    for i in 0..SWITCHES {
+        let (a, b) = (s0[i], s1[i]);
+        if a.is_finite() && b.is_finite() && (a > 0.0) != (b > 0.0) {
+            let at = a / (a - b);
+            if first.is_none_or(|(_, earliest)| at.total_cmp(&earliest).is_lt()) {
+                first = Some((i, at));
+            }
+        }
+    }
+    let (i, _) = first?;
     let (mut a, mut fa, mut b, mut fb) = (0.0, s0[i], h, s1[i]);
     let mut side = 0;
     for _ in 0..LOCATE_ITERATIONS {
@@ -125,22 +133,13 @@ impl<const N: usize, F: FnMut(f64, &[f64; N]) -> [f64; N]> System<N> for F {
 
 /// One classical RK4 step of `dx/dt = f(t, x)` from (t, x) over `h`.
 pub fn rk4_step<const N: usize>(f: &mut impl System<N>, t: f64, x: &[f64; N], h: f64) -> [f64; N] {
-    let axpy = |a: f64, k: &[f64; N]| -> [f64; N] {
-        let mut y = *x;
-        for i in 0..N {
-            y[i] += a * k[i];
-        }
-        y
-    };
+    // Built element by element: a copy of x updated in place cost a memcpy call per stage.
+    let axpy = |a: f64, k: &[f64; N]| -> [f64; N] { std::array::from_fn(|i| x[i] + a * k[i]) };
     let k1 = f.rate(t, x);
     let k2 = f.rate(t + 0.5 * h, &axpy(0.5 * h, &k1));
     let k3 = f.rate(t + 0.5 * h, &axpy(0.5 * h, &k2));
     let k4 = f.rate(t + h, &axpy(h, &k3));
-    let mut y = *x;
-    for i in 0..N {
-        y[i] += h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
-    }
-    y
+    std::array::from_fn(|i| x[i] + h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]))
 }
 
 /// Integrates from (t0, x0) to exactly t0 + h in `substeps(h, max_step)` equal RK4 substeps.
