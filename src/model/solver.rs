@@ -173,20 +173,22 @@ pub fn integrate<const N: usize>(
         // A switch inside the substep: RK4 across the kink it puts in the rate loses its
         // order, so the substep is split just past the switch (a second switch in the rest of
         // the substep is not located).
-        x = match (&s0, &s1) {
+        let split = match (&s0, &s1) {
             (Some(a), Some(b)) => match locate_switch(f, t, &x, t_next - t, a, b) {
                 Some(tau) if tau < t_next - t => {
                     let middle = rk4_step(f, t, &x, tau);
-                    rk4_step(f, t + tau, &middle, t_next - t - tau)
+                    Some(rk4_step(f, t + tau, &middle, t_next - t - tau))
                 }
-                _ => next,
+                _ => None,
             },
-            _ => next,
+            _ => None,
         };
-        s0 = if x == next {
-            s1
-        } else {
-            f.switching(t_next, &x)
+        (x, s0) = match split {
+            Some(y) => {
+                let s = f.switching(t_next, &y);
+                (y, s)
+            }
+            None => (next, s1),
         };
         if !x.iter().all(|v| v.is_finite()) {
             return Err(format!("state became non-finite at t = {t_next} s"));
