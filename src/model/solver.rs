@@ -145,6 +145,9 @@ pub fn rk4_step<const N: usize>(f: &mut impl System<N>, t: f64, x: &[f64; N], h:
 /// Integrates from (t0, x0) to exactly t0 + h in `substeps(h, max_step)` equal RK4 substeps.
 /// Substep k ends at `t0 + h·k/n`, computed afresh rather than accumulated, so the last one
 /// lands on t0 + h exactly. Err when the state stops being finite (the instant is named).
+/// Never inlined: a caller that mostly steps exactly would otherwise carry the substep
+/// loop's stack frame on every call.
+#[inline(never)]
 pub fn integrate<const N: usize>(
     f: &mut impl System<N>,
     t0: f64,
