@@ -217,16 +217,18 @@ impl Plant {
         self.road = road;
     }
 
-    /// Err naming the first state of `x` that is not finite or lies beyond what the physics
-    /// allows: the post-step guard, applied to whatever the stepper returned.
-    fn check_physical(&self, x: &[f64; N_STATES]) -> Result<(), String> {
+    /// Err naming the first state of `x` that is not finite (`finite` false: the flush's
+    /// answer) or lies beyond what the physics allows: the post-step guard, applied to whatever
+    /// the stepper returned.
+    fn check_physical(&self, x: &[f64; N_STATES], finite: bool) -> Result<(), String> {
         let name = |i: usize| {
             VARIABLES
                 .iter()
                 .find(|v| v.kind == Kind::Real && v.slot == STATE_SLOTS[i])
                 .map_or("?", |v| v.name)
         };
-        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+        if !finite {
+            let i = x.iter().position(|v| !v.is_finite()).unwrap_or(0);
             return Err(format!(
                 "the solution diverged: {} = {}",
                 name(i),
@@ -327,8 +329,7 @@ impl Plant {
         let front = self.control.start_position + x[DISTANCE];
         let wheelbase = self.car.params.wheelbase();
         let travel = speed * h;
-        let mech: [f64; 8] = std::array::from_fn(|i| x[i]);
-        let wk: [f64; WK_STATES] = std::array::from_fn(|i| x[COMFORT + i]);
+        let (mech, wk) = mech_and_wk(x);
         if self.profile == RoadProfile::Inputs {
             // The host's heights are affine over the step (their input derivatives, or held):
             // one exact step, under the LQR feedback without feed-forward where there is one.
@@ -341,8 +342,8 @@ impl Plant {
                 law,
                 h,
                 speed,
-                &mech,
-                &wk,
+                mech,
+                wk,
                 &road,
                 moment,
                 [0.0; 2],
@@ -382,8 +383,8 @@ impl Plant {
             law,
             h,
             speed,
-            &mech,
-            &wk,
+            mech,
+            wk,
             &road,
             moment,
             feedforward,
@@ -477,16 +478,15 @@ impl Plant {
                 ..Default::default()
             };
         }
-        let mech: [f64; 8] = std::array::from_fn(|i| x[i]);
-        let wk: [f64; WK_STATES] = std::array::from_fn(|i| x[COMFORT + i]);
+        let (mech, wk) = mech_and_wk(x);
         let e = self.exact.pieces(
             &self.car,
             &self.wk,
             LinearLaw::Passive,
             h,
             speed,
-            &mech,
-            &wk,
+            mech,
+            wk,
             &self.pieces[..=n],
             moment,
             &mut [0.0; 8],
@@ -841,6 +841,16 @@ fn road_ahead_near(road: &Road, x: f64, hint: &mut usize) -> (f64, f64) {
         }
         None => road.height_and_slope(x),
     }
+}
+
+/// The mechanical and Wk states of `x`, as the exact step takes them (borrowed, not copied).
+fn mech_and_wk(x: &[f64; N_STATES]) -> (&[f64; 8], &[f64; WK_STATES]) {
+    // Both chunks lie inside the 20 states: the compiler drops the unreachable branches.
+    let (mech, rest) = x.split_first_chunk::<8>().unwrap_or_else(|| unreachable!());
+    let wk = rest[COMFORT - 8..]
+        .first_chunk::<WK_STATES>()
+        .unwrap_or_else(|| unreachable!());
+    (mech, wk)
 }
 
 /// The full state after an exact step from `x` that travelled `travel` m.
@@ -1374,7 +1384,7 @@ impl Model for HalfCarModel {
                 x
             }
         };
-        stepper::flush_negligible(&mut x, &NOMINALS);
+        let finite = stepper::flush_negligible(&mut x, &NOMINALS);
         let external = self.external.after(h);
         if self.plant.profile == RoadProfile::Inputs {
             // The bound follows the largest road height seen (a rig may shake by decimetres).
@@ -1386,7 +1396,7 @@ impl Model for HalfCarModel {
         }
         // The guard no stepper bypasses: nothing is committed unless the result is physical.
         self.plant
-            .check_physical(&x)
+            .check_physical(&x, finite)
             .map_err(|e| format!("{e} at t = {} s", num(t0 + h)))?;
         for (i, &s) in STATE_SLOTS.iter().enumerate() {
             self.reals[s] = x[i];

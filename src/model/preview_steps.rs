@@ -7,10 +7,9 @@
 //! own (it does not depend on the car), so the next step starts exact again.
 
 use super::{
-    COMFORT, DISTANCE, MAX_HALVINGS, N_STATES, Plant, SEGMENT_LOOKAHEAD, Span, exact_result,
-    linear_law, road_ahead_near, road_under,
+    DISTANCE, MAX_HALVINGS, N_STATES, Plant, SEGMENT_LOOKAHEAD, Span, exact_result, linear_law,
+    mech_and_wk, road_ahead_near, road_under,
 };
-use crate::model::comfort::WK_STATES;
 use crate::model::preview_costate::{Costate, CostateEnds, LOOKAHEAD};
 use crate::model::stepper::{self, LinearLaw};
 use nalgebra::SVector;
@@ -195,8 +194,7 @@ impl Plant {
         let (law, limit) = linear_law(self.mode, self.controller.as_ref(), &self.control)?;
         let front = self.control.start_position + x[DISTANCE];
         let wheels = [front, front - self.car.params.wheelbase()];
-        let mech: [f64; 8] = std::array::from_fn(|i| x[i]);
-        let wk: [f64; WK_STATES] = std::array::from_fn(|i| x[COMFORT + i]);
+        let (mech, wk) = mech_and_wk(x);
         let e = if events.n == 0 {
             let road = road_under(&self.road, &mut self.road_hints, wheels, speed);
             let feedforward = ends.end_terms(&self.road, front, &mut self.window_hints);
@@ -206,8 +204,8 @@ impl Plant {
                 law,
                 h,
                 speed,
-                &mech,
-                &wk,
+                mech,
+                wk,
                 &road,
                 moment,
                 feedforward,
@@ -261,8 +259,8 @@ impl Plant {
                 law,
                 h,
                 speed,
-                &mech,
-                &wk,
+                mech,
+                wk,
                 &self.pieces[..n],
                 moment,
                 &mut g,

@@ -157,7 +157,7 @@ fn combine<const R: usize, const C: usize>(
 /// fewer multiply-adds.
 #[inline(always)]
 fn combine_base<const R: usize>(columns: &Fused, z: &[f64; AUGMENTED], fma: bool) -> [f64; R] {
-    if z[ROAD_HEIGHT..BASE].iter().all(|&v| v == 0.0) {
+    if all_zero(&z[ROAD_HEIGHT..BASE]) {
         combine::<R, ROAD_HEIGHT>(columns, z, fma)
     } else {
         combine::<R, BASE>(columns, z, fma)
@@ -197,6 +197,13 @@ fn combine_portable<const R: usize, const C: usize>(
     acc
 }
 
+/// Whether every entry of `x` is ±0, without a branch per entry (an OR of the bits but the
+/// sign's vectorises; `iter().all(|v| v == 0.0)` compares and branches 32 times a step).
+#[inline(always)]
+pub fn all_zero(x: &[f64]) -> bool {
+    x.iter().fold(0, |bits, v| bits | (v.to_bits() << 1)) == 0
+}
+
 /// States below this fraction of their nominal magnitude are set to exactly 0 after a step.
 ///
 /// On a flat road every state decays towards 0 and, left alone, reaches subnormal numbers
@@ -206,13 +213,38 @@ fn combine_portable<const R: usize, const C: usize>(
 /// and fourth powers in the comfort integrals: (1e-32)⁴ = 1e-128) stays a normal number.
 pub const NEGLIGIBLE: f64 = 1e-30;
 
-/// Sets to exactly 0 every `x[i]` with |x[i]| < NEGLIGIBLE·nominal[i] (see [`NEGLIGIBLE`]).
+/// Sets to exactly 0 every `x[i]` with |x[i]| < NEGLIGIBLE·nominal[i] (see [`NEGLIGIBLE`]) and
+/// returns whether every `x[i]` is finite: one pass, 4 states at a time where the CPU has AVX2
+/// (the baseline's 2-wide loop cost 8 instructions a state, a tenth of a passive step).
 #[inline]
-pub fn flush_negligible<const N: usize>(x: &mut [f64; N], nominal: &[f64; N]) {
+pub fn flush_negligible<const N: usize>(x: &mut [f64; N], nominal: &[f64; N]) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the running CPU has just reported AVX2.
+        return unsafe { flush_avx2(x, nominal) };
+    }
+    flush_portable(x, nominal)
+}
+
+/// [`flush_negligible`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn flush_avx2<const N: usize>(x: &mut [f64; N], nominal: &[f64; N]) -> bool {
+    flush_portable(x, nominal)
+}
+
+/// [`flush_negligible`] on any CPU: selects, not branches, and an integer finiteness test (an
+/// entry whose exponent bits are all 1, ±inf or NaN, carries into the sign bit when 1 is added
+/// to its exponent), so that the loop vectorises.
+#[inline(always)]
+fn flush_portable<const N: usize>(x: &mut [f64; N], nominal: &[f64; N]) -> bool {
+    const EXPONENT: u64 = 0x7ff << 52;
+    let mut carried = 0;
     for (v, n) in x.iter_mut().zip(nominal) {
-        // A select, not a branch: the loop vectorises.
+        carried |= (v.to_bits() & EXPONENT).wrapping_add(1 << 52);
         *v = if v.abs() < NEGLIGIBLE * n { 0.0 } else { *v };
     }
+    carried >> 63 == 0
 }
 
 /// What an exact propagation was prepared for: step length (s), speed (m/s), sub-intervals,
@@ -819,7 +851,7 @@ impl ExactStepper {
         z[MOMENT_RATE] = moment[1];
         z[FEEDFORWARD] = feedforward[0];
         z[FEEDFORWARD + 1] = feedforward[1];
-        if z.iter().all(|&v| v == 0.0) {
+        if all_zero(&z) {
             // A car at rest on a level road with no input stays there, exactly: after the
             // flush has zeroed the decayed states, a long flat stretch costs nothing.
             self.taken += 1;
@@ -852,7 +884,7 @@ impl ExactStepper {
         let bound = FORCE_MARGIN * force_limit;
         let within = |u: &[f64]| u.iter().all(|f| f.abs() <= bound);
         let mut sums = [0.0; 3];
-        let carried = costate.iter().any(|&g| g != 0.0);
+        let carried = !all_zero(costate);
         match law {
             LinearLaw::Passive => d.propagate(parts, &mut z, &mut sums, self.fma),
             LinearLaw::Feedback(_) => {

@@ -270,8 +270,19 @@ fn a_long_self_tuning_run_never_computes_on_subnormals() {
 fn negligible_states_are_flushed_and_others_kept() {
     let nominal = [0.1, 1.0, 10.0];
     let mut x = [0.99e-31, -1e-30, 1e-320];
-    flush_negligible(&mut x, &nominal);
+    assert!(flush_negligible(&mut x, &nominal));
     assert_eq!(x, [0.0, -1e-30, 0.0]);
+    // It reports any state that is not finite, whatever its place, and keeps it.
+    for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+        for i in 0..3 {
+            let mut x = [1.0, -2.0, 1e-320];
+            x[i] = bad;
+            assert!(!flush_negligible(&mut x, &nominal), "{bad} at {i}");
+            assert_eq!(x[i].to_bits(), bad.to_bits());
+        }
+    }
+    let mut x = [f64::MAX, -f64::MAX, f64::MIN_POSITIVE];
+    assert!(flush_negligible(&mut x, &nominal), "finite extremes");
     // Anything the flush keeps has normal squares and fourth powers, as the comfort
     // integrals form them.
     let kept = NEGLIGIBLE * 0.05;
