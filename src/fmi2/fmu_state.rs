@@ -33,7 +33,7 @@ use crate::variables::{
 /// First bytes of every serialized FMU state of this FMU.
 pub const SERIAL_MAGIC: [u8; 8] = *b"HCARFMU2";
 /// Version of the serialized layout; bumped whenever it changes.
-pub const FORMAT_VERSION: u32 = 4;
+pub const FORMAT_VERSION: u32 = 5;
 
 /// State-machine states by their serialized code (the index).
 pub(super) const STATES: [State; 8] = [

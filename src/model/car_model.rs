@@ -843,6 +843,19 @@ fn road_ahead_near(road: &Road, x: f64, hint: &mut usize) -> (f64, f64) {
     }
 }
 
+/// `distance` + `travel` (m) with the rounding of the sums so far, `carry`, added back and the
+/// new one kept there (Knuth's TwoSum, exact): the distance is the sum of thousands of small
+/// steps, and rounding each in turn drifted it by 1e-13 of itself per second at 0.1 ms steps
+/// (the same at every step, so it added up), moving the road under the wheels by that much
+/// and the run away from one with other steps by 1e-12 of a peak.
+fn add_travel(distance: f64, travel: f64, carry: &mut f64) -> f64 {
+    let increment = travel + *carry;
+    let sum = distance + increment;
+    let back = sum - distance;
+    *carry = (distance - (sum - back)) + (increment - back);
+    sum
+}
+
 /// The mechanical and Wk states of `x`, as the exact step takes them (borrowed, not copied).
 fn mech_and_wk(x: &[f64; N_STATES]) -> (&[f64; 8], &[f64; WK_STATES]) {
     // Both chunks lie inside the 20 states: the compiler drops the unreachable branches.
@@ -943,6 +956,9 @@ pub struct HalfCarModel {
     start_time: f64,
     initialized: bool,
     plant: Plant,
+    /// What rounding the travelled distance has dropped so far (m), added back at the next
+    /// step (see [`add_travel`]).
+    distance_carry: f64,
     /// d(vehicle_speed)/dt (m/s²) and d(pitch_moment)/dt (N·m/s) for the next step only.
     input_derivatives: [f64; 2],
     /// vehicle_speed (m/s) and pitch_moment (N·m) the model continues from: the host's values
@@ -1131,6 +1147,7 @@ impl Model for HalfCarModel {
             resources,
             time: 0.0,
             start_time: 0.0,
+            distance_carry: 0.0,
             initialized: false,
             plant: Plant::new(vehicle, control, mode),
             input_derivatives: [0.0; 2],
@@ -1384,6 +1401,20 @@ impl Model for HalfCarModel {
                 x
             }
         };
+        // The speed is linear over the step: it travelled (v0 + v1)/2·h, whatever the stepper.
+        let distance = add_travel(
+            x0[DISTANCE],
+            0.5 * (v0 + v_end) * h,
+            &mut self.distance_carry,
+        );
+        let start = self.plant.control.start_position;
+        if let Some(c) = &mut self.plant.costate
+            && c.front == start + x[DISTANCE]
+        {
+            // The costate the stepper carries belongs to where the step ends.
+            c.front = start + distance;
+        }
+        x[DISTANCE] = distance;
         let finite = stepper::flush_negligible(&mut x, &NOMINALS);
         let external = self.external.after(h);
         if self.plant.profile == RoadProfile::Inputs {

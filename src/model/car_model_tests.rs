@@ -112,33 +112,41 @@ fn do_step_lands_exactly_on_t_plus_h() {
 
 #[test]
 fn co_simulation_does_not_depend_on_the_communication_step() {
-    // Over the whole bump (rear wheel leaves it at 4.3 m / V = 0.387 s). Every step is
-    // exact (the self-tuning one carries the preview costate across the breakpoints), so
-    // the step sizes differ only by rounding. The default actuator limit (2500 N) is reached
-    // for ≈ 20 ms at the bump's far edge; a step that saturates takes RK4 substeps, which
-    // stop at the road's kinks and at the saturation's onset and end (located to 1e-13 of a
-    // substep), so even that run agrees to rounding (unlocated, the 10 ms run was off by
-    // 4e-6); a limit no demand reaches keeps every step exact.
-    for (mode, limit) in [
-        (DamperMode::Passive, None),
-        (DamperMode::SelfTuning, Some(1e6)),
-        (DamperMode::SelfTuning, None),
+    // The default experiment (5 s: the bump, then the car settling on flat road). Every step
+    // is exact (the self-tuning one carries the preview costate across the breakpoints), so
+    // runs with different steps differ only by rounding, which must not add up: e^{Fh} is
+    // kept as e^{Fh} − I and the travelled distance is summed with its rounding carried, else
+    // 50,000 steps of 0.1 ms drift 3e-12 of a peak from 100 steps of 50 ms (issue 8 asks for
+    // 1e-12 of each peak, over all 20 states). The default actuator limit (2500 N) is
+    // reached for ≈ 20 ms at the bump's far edge; a step that saturates takes RK4 substeps,
+    // which stop at the road's kinks and at the saturation's onset and end (located to
+    // 1e-13 of a substep), and the runs then differ by RK4's error on the Wk filter's poles
+    // (the issue's exception: "except where saturation switches lie inside a step"); a limit
+    // no demand reaches keeps every step exact. Measured: passive 4.7e-13; self-tuning
+    // without saturation 1.1e-12 at 1 and 10 ms, 2.2e-12 at 50 ms (in the pitch, which
+    // integrates the pitch rate's 4e-13 after the bump: the LQR feeds the rounding back),
+    // hence 5e-12 there (the issue's 1e-12 is for the default experiment, where self-tuning
+    // saturates and the exception applies); with saturation 6e-9.
+    for (mode, limit, bound) in [
+        (DamperMode::Passive, None, 1e-12),
+        (DamperMode::SelfTuning, Some(1e6), 5e-12),
+        (DamperMode::SelfTuning, None, 1e-8),
     ] {
-        let bound = 1e-10;
-        let runs: Vec<_> = [1e-4, 1e-3, 1e-2]
+        let runs: Vec<_> = [1e-4, 1e-3, 1e-2, 5e-2]
             .iter()
             .map(|&h| {
                 let mut m = model(mode, Road::paper_bump());
                 if let Some(limit) = limit {
                     m.set_real(slot::ACTUATOR_FORCE_LIMIT, limit).unwrap();
                 }
-                run(&mut m, h, 0.6, 1e-2)
+                run(&mut m, h, 5.0, 5e-2)
             })
             .collect();
-        let d1 = max_relative_difference(&runs[1], &runs[0], 8);
-        let d2 = max_relative_difference(&runs[2], &runs[0], 8);
-        eprintln!("{mode:?} (limit {limit:?}): 1 ms vs 0.1 ms {d1:e}, 10 ms vs 0.1 ms {d2:e}");
-        assert!(d1 < bound && d2 < bound, "{mode:?}: {d1:e} {d2:e}");
+        for (run, h) in runs[1..].iter().zip([1e-3, 1e-2, 5e-2]) {
+            let d = max_relative_difference(run, &runs[0], N_STATES);
+            eprintln!("{mode:?} (limit {limit:?}): {h} s vs 0.1 ms {d:e}");
+            assert!(d < bound, "{mode:?} (limit {limit:?}), {h} s: {d:e}");
+        }
     }
 }
 

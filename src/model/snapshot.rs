@@ -2,7 +2,8 @@
 //! with. The payload holds what decides the future: the value stores (every parameter, input
 //! and state), the clocks, the initialised flag, the pending input derivatives (the road
 //! inputs' too), the damper mode, the road table itself (the file on disk may have changed
-//! since) and the preview costate the next exact step continues from; a generated ISO 8608 road is not stored but regenerated from the parameters, which
+//! since), the preview costate the next exact step continues from and the rounding the
+//! travelled distance has yet to take back; a generated ISO 8608 road is not stored but regenerated from the parameters, which
 //! gives the same bits. The car, the
 //! controller and the preview kernel are rebuilt from those exactly as initialisation builds
 //! them, which is deterministic, so the restored model continues bit for bit.
@@ -221,6 +222,8 @@ pub(super) fn save(m: &HalfCarModel, out: &mut Vec<u8>) {
         }
         None => put_u8(out, 0),
     }
+    // The rounding the travelled distance has yet to take back (below 1 ulp of it).
+    put_f64(out, m.distance_carry);
 }
 
 /// Replaces `m` by the model that `bytes` (from [`save`]) describe; `m` keeps its resource
@@ -303,6 +306,15 @@ pub(super) fn restore(m: &mut HalfCarModel, bytes: &[u8]) -> Result<(), String> 
     } else {
         None
     };
+    let distance_carry = r.f64("the travelled distance's carry")?;
+    let distance = reals.get(slot::DISTANCE_TRAVELLED).copied().unwrap_or(0.0);
+    // A carry is a rounding of the distance: anything larger is not from this FMU.
+    let rounding = distance_carry.abs() <= f64::EPSILON * distance.abs();
+    if !rounding {
+        return Err(format!(
+            "the travelled distance's carry {distance_carry} m is not a rounding of {distance} m"
+        ));
+    }
     r.finish("the model")?;
 
     let mut restored = HalfCarModel::new(m.resources.clone());
@@ -326,6 +338,7 @@ pub(super) fn restore(m: &mut HalfCarModel, bytes: &[u8]) -> Result<(), String> 
     }
     restored.time = time;
     restored.start_time = start_time;
+    restored.distance_carry = distance_carry;
     restored.input_derivatives = input_derivatives;
     restored.inputs = inputs;
     if initialized {

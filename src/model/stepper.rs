@@ -40,6 +40,7 @@
 //! saturated stretches fall back to the RK4 substeps of [`super::solver`].
 
 use super::comfort::{WK_STATES, WeightingFilter};
+use super::exponential::exp_minus_identity;
 use super::halfcar::{Forces, HalfCar, MechState, RATE, RoadInput};
 use nalgebra::{SMatrix, SVector};
 
@@ -152,12 +153,18 @@ fn combine<const R: usize, const C: usize>(
     combine_portable::<R, C>(columns, z)
 }
 
-/// [`combine`] over the first [`BASE`] columns, or only the moving states' where the inputs
-/// are all 0 (a level road without pitch moment or feed-forward: most of a drive), a third
-/// fewer multiply-adds.
+/// [`combine`] over the first [`BASE`] columns, or only the moving states' where no input is
+/// non-zero (`inputs` false: a level road without pitch moment or feed-forward, most of a
+/// drive), a third fewer multiply-adds. All-zero inputs stay so over a step (their rates are
+/// 0 too): the caller tests them once.
 #[inline(always)]
-fn combine_base<const R: usize>(columns: &Fused, z: &[f64; AUGMENTED], fma: bool) -> [f64; R] {
-    if all_zero(&z[ROAD_HEIGHT..BASE]) {
+fn combine_base<const R: usize>(
+    columns: &Fused,
+    z: &[f64; AUGMENTED],
+    inputs: bool,
+    fma: bool,
+) -> [f64; R] {
+    if !inputs {
         combine::<R, ROAD_HEIGHT>(columns, z, fma)
     } else {
         combine::<R, BASE>(columns, z, fma)
@@ -351,7 +358,7 @@ pub fn region(d: f64, v: f64, c_min: f64, c_max: f64) -> Region {
 #[derive(Debug, Clone)]
 struct Discretisation {
     key: Option<Key>,
-    /// The rows of e^{F·h_sub} (h_sub = h / sub-intervals) that move the car and the Wk
+    /// The rows of e^{F·h_sub} − I (h_sub = h / sub-intervals) that move the car and the Wk
     /// filter (the inputs below them are propagated in closed form), then the rows mapping
     /// the state at a sub-interval's start to z̈ (m/s²) and a_w (m/s²) at each Gauss node and
     /// to the demands (N) at the nodes and the end, column by column ([`Fused`]).
@@ -597,14 +604,30 @@ fn rows_at<const R: usize, const N: usize>(
     sums
 }
 
-/// e^{F·τ} of an F whose states from [`BASE`] on neither move nor move the others (their rows
-/// and columns are 0): the exponential of the leading block, the identity after it.
-fn exp_of_base(f: &Transition, tau: f64) -> Transition {
+/// e^{F·τ} − I of an F whose states from [`BASE`] on neither move nor move the others (their
+/// rows and columns are 0): that of the leading block, 0 after it.
+fn exp_minus_identity_of_base(f: &Transition, tau: f64) -> Transition {
     let block: SMatrix<f64, BASE, BASE> = f.fixed_view::<BASE, BASE>(0, 0).into_owned() * tau;
-    let mut out = Transition::identity();
+    let mut out = Transition::zeros();
     out.fixed_view_mut::<BASE, BASE>(0, 0)
-        .copy_from(&block.exp());
+        .copy_from(&increment_of(&block));
     out
+}
+
+/// e^A − I by [`exp_minus_identity`], or (its Padé denominator singular, which no physical
+/// car's generator makes) e^A − I from the plain exponential, a rounding of I less exact.
+fn increment_of<const N: usize>(a: &SMatrix<f64, N, N>) -> SMatrix<f64, N, N>
+where
+    nalgebra::Const<N>: nalgebra::DimMin<nalgebra::Const<N>, Output = nalgebra::Const<N>>,
+{
+    exp_minus_identity(a).unwrap_or_else(|| a.exp() - SMatrix::<f64, N, N>::identity())
+}
+
+/// `rows`·`z`, the rows borrowed: `d.check * z` on a cached slot's field moves its 2 kB into
+/// the product first (a memcpy per check, 17 a semi-active step).
+#[inline(always)]
+fn rows_times<const R: usize>(rows: &SMatrix<f64, R, AUGMENTED>, z: &Augmented) -> SVector<f64, R> {
+    rows * z
 }
 
 /// Longest gap between two checked points of a sub-interval, as a fraction of it: its start,
@@ -730,13 +753,15 @@ impl Discretisation {
         let sub = key.0 / key.2 as f64;
         let (f, heave, weighted, check) = generator(car, wk, law);
         // A passive car has no costate: its e^{Fτ} is that of the first BASE states (the
-        // rest stays the identity), at (24/32)³ of the work.
+        // rest stays the identity), at (24/32)³ of the work. The propagation keeps e^{Fτ} − I
+        // (see [`super::exponential`]); the checks take e^{Fτ} itself.
         let passive = matches!(law, LinearLaw::Passive);
-        let full = if passive {
-            exp_of_base(&f, sub)
+        let increment = if passive {
+            exp_minus_identity_of_base(&f, sub)
         } else {
-            (f * sub).exp()
+            increment_of(&(f * sub))
         };
+        let full = increment + Transition::identity();
         d.sub = sub;
         for (j, column) in d.generator.iter_mut().enumerate() {
             for i in 0..BASE {
@@ -796,10 +821,10 @@ impl Discretisation {
         }
         for (j, column) in d.fused.iter_mut().enumerate() {
             for i in 0..ROAD_HEIGHT {
-                column[i] = full[(i, j)];
+                column[i] = increment[(i, j)];
             }
             for i in 0..8 {
-                column[COSTATE_AT + i] = full[(COSTATE + i, j)];
+                column[COSTATE_AT + i] = increment[(COSTATE + i, j)];
             }
             column[DEMAND_AT + 10] = end_demand[(0, j)];
             column[DEMAND_AT + 11] = end_demand[(1, j)];
@@ -851,7 +876,8 @@ impl ExactStepper {
         z[MOMENT_RATE] = moment[1];
         z[FEEDFORWARD] = feedforward[0];
         z[FEEDFORWARD + 1] = feedforward[1];
-        if all_zero(&z) {
+        let inputs = !all_zero(&z[ROAD_HEIGHT..BASE]);
+        if !inputs && all_zero(&z[..ROAD_HEIGHT]) && all_zero(&z[COSTATE..]) {
             // A car at rest on a level road with no input stays there, exactly: after the
             // flush has zeroed the decayed states, a long flat stretch costs nothing.
             self.taken += 1;
@@ -886,7 +912,7 @@ impl ExactStepper {
         let mut sums = [0.0; 3];
         let carried = !all_zero(costate);
         match law {
-            LinearLaw::Passive => d.propagate(parts, &mut z, &mut sums, self.fma),
+            LinearLaw::Passive => d.propagate(parts, &mut z, &mut sums, inputs, self.fma),
             LinearLaw::Feedback(_) => {
                 let start = d.check.fixed_rows::<2>(0) * Augmented::from(z);
                 if !within(start.as_slice()) {
@@ -901,7 +927,7 @@ impl ExactStepper {
                         }
                         d.advance(&acc, &mut z, &mut sums);
                     } else {
-                        let acc = combine_base::<CHECKED>(&d.fused, &z, self.fma);
+                        let acc = combine_base::<CHECKED>(&d.fused, &z, inputs, self.fma);
                         if !within(&acc[DEMAND_AT..]) {
                             return None;
                         }
@@ -924,8 +950,8 @@ impl ExactStepper {
                             x > margin[i] && (i >= 2 || x >= 1e-9)
                         })
                 };
-                let mut margin = d.bend * zv.abs();
-                if !clear(d.check * zv, &margin) {
+                let mut margin = rows_times(&d.bend, &zv.abs());
+                if !clear(rows_times(&d.check, &zv), &margin) {
                     return None;
                 }
                 for _ in 0..parts {
@@ -936,16 +962,16 @@ impl ExactStepper {
                         let acc = combine::<FUSED, AUGMENTED>(&d.fused, &z, self.fma);
                         d.advance(&acc, &mut z, &mut sums);
                     } else {
-                        let acc = combine_base::<UNCHECKED>(&d.fused, &z, self.fma);
+                        let acc = combine_base::<UNCHECKED>(&d.fused, &z, inputs, self.fma);
                         d.advance(&acc, &mut z, &mut sums);
                     }
                     zv = Augmented::from(z);
                     // The end against this sub-interval's margin, then its own for the next.
-                    if !clear(d.check * zv, &margin) {
+                    if !clear(rows_times(&d.check, &zv), &margin) {
                         return None;
                     }
-                    margin = d.bend * zv.abs();
-                    if !clear(d.check * zv, &margin) {
+                    margin = rows_times(&d.bend, &zv.abs());
+                    if !clear(rows_times(&d.check, &zv), &margin) {
                         return None;
                     }
                 }
@@ -1053,7 +1079,10 @@ impl ExactStepper {
                         d.advance(&acc, &mut z, &mut sums);
                     }
                 }
-                Some(slot) => self.slots[slot].propagate(key.2, &mut z, &mut sums, self.fma),
+                Some(slot) => {
+                    let inputs = !all_zero(&z[ROAD_HEIGHT..BASE]);
+                    self.slots[slot].propagate(key.2, &mut z, &mut sums, inputs, self.fma)
+                }
                 None => {
                     // Any slot of this law at this speed holds F (it does not depend on h).
                     let slot = self.prepare(car, wk, law, h, speed);
@@ -1090,9 +1119,42 @@ impl ExactStepper {
         z: &mut [f64; AUGMENTED],
         sums: &mut [f64; 3],
     ) -> Option<[f64; 14]> {
+        #[cfg(target_arch = "x86_64")]
+        if self.fma {
+            // SAFETY: `fma` is true only where the running CPU reported AVX2 and FMA.
+            return unsafe { self.taylor_avx::<R, C>(slot, length, z, sums) };
+        }
+        self.taylor_series::<R, C>(slot, length, z, sums)
+    }
+
+    /// [`ExactStepper::taylor`] compiled for AVX2 and FMA: its per-state loops (add a term,
+    /// track the largest, test convergence) run 4 states at a time.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn taylor_avx<const R: usize, const C: usize>(
+        &self,
+        slot: usize,
+        length: f64,
+        z: &mut [f64; AUGMENTED],
+        sums: &mut [f64; 3],
+    ) -> Option<[f64; 14]> {
+        self.taylor_series::<R, C>(slot, length, z, sums)
+    }
+
+    /// The body of [`ExactStepper::taylor`].
+    #[inline(always)]
+    fn taylor_series<const R: usize, const C: usize>(
+        &self,
+        slot: usize,
+        length: f64,
+        z: &mut [f64; AUGMENTED],
+        sums: &mut [f64; 3],
+    ) -> Option<[f64; 14]> {
         let g = &self.slots[slot].generator;
         let mut term = *z;
         let mut largest = term.map(f64::abs);
+        // The terms summed apart and added once: z itself then takes one rounding a piece.
+        let mut increment = [0.0; AUGMENTED];
         // Coefficients of z̈, a_w and the demands at θ·length as polynomials in θ.
         let mut heave = [0.0; TAYLOR_TERMS];
         let mut weighted = [0.0; TAYLOR_TERMS];
@@ -1115,35 +1177,37 @@ impl ExactStepper {
             }
             used = n + 1;
             let scale = length / (n + 1) as f64;
-            let mut negligible = true;
-            let mut add = |i: usize, rate: f64| {
-                let t = rate * scale;
-                term[i] = t;
-                z[i] += t;
-                largest[i] = largest[i].max(t.abs());
-                negligible &= t.abs() <= TAYLOR_TOLERANCE * largest[i];
+            // Fixed-length runs without a branch per state, so that they vectorise: each
+            // entry gets its term, and any term above the tolerance keeps the series going.
+            let mut going = false;
+            let mut add = |states: std::ops::Range<usize>, rows: std::ops::Range<usize>| {
+                for (i, &rate) in states.zip(&acc[rows]) {
+                    let t = rate * scale;
+                    term[i] = t;
+                    increment[i] += t;
+                    largest[i] = largest[i].max(t.abs());
+                    going |= t.abs() > TAYLOR_TOLERANCE * largest[i];
+                }
             };
+            add(0..ROAD_HEIGHT, 0..ROAD_HEIGHT);
             // The inputs' rates are 0 from the second term on; a passive series then leaves
             // their (ignored) entries of `term` as they are.
-            let moving = if n >= 1 && C == BASE {
-                ROAD_HEIGHT
-            } else {
-                BASE
-            };
-            for (i, &rate) in acc[..moving].iter().enumerate() {
-                add(i, rate);
+            if n == 0 || C != BASE {
+                add(ROAD_HEIGHT..BASE, ROAD_HEIGHT..BASE);
             }
             if with_costate {
-                for i in 0..8 {
-                    add(COSTATE + i, acc[TAYLOR_COSTATE + i]);
-                }
+                add(COSTATE..AUGMENTED, TAYLOR_COSTATE..TAYLOR_COSTATE + 8);
             }
+            let negligible = !going;
             if negligible {
                 break;
             }
             if n + 1 == TAYLOR_TERMS {
                 return None;
             }
+        }
+        for (zi, dz) in z.iter_mut().zip(&increment) {
+            *zi += dz;
         }
         let at = |c: &[f64], theta: f64| c[..used].iter().rev().fold(0.0, |p, &x| p * theta + x);
         let mut demands = [0.0; 14];
@@ -1173,11 +1237,18 @@ impl ExactStepper {
 
 impl Discretisation {
     /// Moves `z` over `parts` sub-intervals under a law with nothing to check, adding their
-    /// comfort integrals to `sums`.
+    /// comfort integrals to `sums` (`inputs`: whether any input of `z` is non-zero).
     #[inline(always)]
-    fn propagate(&self, parts: usize, z: &mut [f64; AUGMENTED], sums: &mut [f64; 3], fma: bool) {
+    fn propagate(
+        &self,
+        parts: usize,
+        z: &mut [f64; AUGMENTED],
+        sums: &mut [f64; 3],
+        inputs: bool,
+        fma: bool,
+    ) {
         for _ in 0..parts {
-            let acc = combine_base::<UNCHECKED>(&self.fused, z, fma);
+            let acc = combine_base::<UNCHECKED>(&self.fused, z, inputs, fma);
             self.advance(&acc, z, sums);
         }
     }
@@ -1194,9 +1265,14 @@ impl Discretisation {
             sums[1] += self.weights[i] * aw2;
             sums[2] += self.weights[i] * aw2 * aw2;
         }
-        z[..ROAD_HEIGHT].copy_from_slice(&acc[..ROAD_HEIGHT]);
+        // The rows hold e^{Fτ} − I: the step adds them (see [`super::exponential`]).
+        for (zi, dz) in z[..ROAD_HEIGHT].iter_mut().zip(&acc[..ROAD_HEIGHT]) {
+            *zi += dz;
+        }
         if let Some(g) = acc.get(COSTATE_AT..FUSED) {
-            z[COSTATE..].copy_from_slice(g);
+            for (zi, dz) in z[COSTATE..].iter_mut().zip(g) {
+                *zi += dz;
+            }
         }
         // Affine road heights and pitch moment, constant rates and feed-forward.
         z[ROAD_HEIGHT] += z[ROAD_RATE] * self.sub;

@@ -210,13 +210,13 @@ def test_comfort_integrals_match_reference(unzipped, model_description, mode, st
 # which depend on h: its local error on the fastest mode it meets (the Wk filter's 100 Hz
 # poles, |lambda| = 628 1/s) is (h|lambda|)^5/5! = 8e-9 relative per substep, and 1e-7 of a
 # peak bounds the runs (measured 1.4e-8 semi_active, 3.6e-9 self_tuning, in a Wk state; 9e-5
-# and 3e-5 while the switches were not located). Passive has no switch: its runs agree to
-# rounding (measured 3.0e-12); 1e-10 bounds them.
-INDEPENDENCE_EXACT = 1e-10
+# and 3e-5 while the switches were not located). That is issue 8 item 3's exception ("except
+# where saturation switches lie inside a step"). Passive has no switch: its runs agree to
+# rounding, and to the item's 1e-12 of each peak, because the exact step keeps e^{Fh} - I
+# (not e^{Fh}, whose rounding recurs identically in every step and added up to 3e-12 over
+# 50,000 steps of 0.1 ms) and sums the travelled distance with its rounding carried.
 INDEPENDENCE_WITH_SWITCHES = 1e-7
-# The strict 1e-12 of issue 8 item 3 then holds in no mode yet: passive's 3e-12 is the
-# rounding of 50,000 steps against 100, self_tuning's saturated steps are RK4's.
-EXACT_MODES = {"passive", "self_tuning"}
+EXACT_MODES = {"passive"}
 
 
 def _independence(unzipped, model_description, mode):
@@ -243,21 +243,17 @@ def _independence(unzipped, model_description, mode):
     return worst
 
 
-@pytest.mark.parametrize("mode", list(MODES))
+@pytest.mark.parametrize("mode", sorted(set(MODES) - EXACT_MODES))
 def test_result_does_not_depend_on_the_communication_step(unzipped, model_description, mode):
     """Every output and state at the common communication points agrees across the steps 0.1, 1,
-    10 and 50 ms: to rounding in passive, to RK4's error where exact steps and the RK4 substeps
-    of steps with a force-law switch (the actuator limit, the semi-active regions) mix."""
-    bound = INDEPENDENCE_EXACT if mode == "passive" else INDEPENDENCE_WITH_SWITCHES
+    10 and 50 ms to RK4's error where exact steps and the RK4 substeps of steps with a force-law
+    switch (the actuator limit, the semi-active regions) mix."""
     worst = _independence(unzipped, model_description, mode)
-    assert worst[0] <= bound, worst
+    assert worst[0] <= INDEPENDENCE_WITH_SWITCHES, worst
 
 
 @pytest.mark.parametrize("mode", sorted(EXACT_MODES))
-@pytest.mark.xfail(strict=True, reason="issue 8: passive agrees to 3e-12 (the rounding of 50,000 "
-                   "steps), self_tuning's saturated steps are RK4's (3.6e-9)")
 def test_result_does_not_depend_on_the_communication_step_to_rounding(unzipped, model_description, mode):
-    """Issue 8 item 3's figure: 1e-12 of each peak in the exact modes, which needs the road's
-    pieces integrated exactly inside a step; strict, so the marker must go when they are."""
+    """Issue 8 item 3's figure: 1e-12 of each peak where no force law switches inside a step."""
     worst = _independence(unzipped, model_description, mode)
     assert worst[0] <= INDEPENDENCE, worst
