@@ -578,7 +578,10 @@ impl Plant {
         let front = self.control.start_position + x[DISTANCE];
         let behind = front - self.car.params.wheelbase() - SEGMENT_LOOKAHEAD;
         let ahead = front + travel + self.control.preview_distance.max(0.0);
-        road_ahead(&self.road, behind).1 == 0.0 && !self.crosses_breakpoint(behind, ahead)
+        // The rear wheel's segment at the last step's start is the place to look first.
+        let mut hint = self.road_hints[1];
+        road_ahead_near(&self.road, behind, &mut hint).1 == 0.0
+            && !self.crosses_breakpoint(behind, ahead)
     }
 
     /// Whether a wheel going from `from` to `to` (m) meets a change of road slope on the way,
@@ -631,7 +634,9 @@ impl Plant {
 
     /// [`Plant::evaluate`] with the preview feed-forward (N) given when it is known already
     /// (None: from the front wheel's position in `x`), and the road segments [front, rear]
-    /// the wheels were last found on (a hint, updated; any value is safe).
+    /// the wheels were last found on (a hint, updated; any value is safe). Inlined so that
+    /// a caller keeping only the rates gets them written in place, not copied out of an Eval.
+    #[inline(always)]
     fn evaluate_given(
         &self,
         x: &[f64; N_STATES],
@@ -937,13 +942,27 @@ fn format_gain(k: &SMatrix<f64, 2, 8>) -> String {
     format!("[[{}], [{}]]", row(0), row(1))
 }
 
-/// The Real variable stored at `slot`, if any: a scan, for messages and tools only; the
-/// value paths get their `&Variable` from the instance's index.
+/// The Real variable stored at `slot`, if any, for messages and tools (the FMI value paths
+/// get their `&Variable` from the instance's index); by table, since a host-like tool writes
+/// an input before every step.
 fn real_variable(slot: usize) -> Option<&'static Variable> {
-    VARIABLES
-        .iter()
-        .find(|v| v.kind == Kind::Real && v.slot == slot)
+    VARIABLES.get(usize::from(*REAL_AT_SLOT.get(slot)?))
 }
+
+/// Per Real slot, the position in VARIABLES of the first Real variable stored there
+/// (u16::MAX: none), built at compile time.
+static REAL_AT_SLOT: [u16; N_REALS] = {
+    let mut table = [u16::MAX; N_REALS];
+    let mut i = 0;
+    while i < VARIABLES.len() {
+        let v = &VARIABLES[i];
+        if matches!(v.kind, Kind::Real) && v.slot < N_REALS && table[v.slot] == u16::MAX {
+            table[v.slot] = i as u16;
+        }
+        i += 1;
+    }
+    table
+};
 
 /// The half-car FMU's model: value stores, states, road and controller.
 #[derive(Debug, Clone)]
