@@ -217,16 +217,18 @@ impl Plant {
         self.road = road;
     }
 
-    /// Err naming the first state of `x` that is not finite or lies beyond what the physics
-    /// allows: the post-step guard, applied to whatever the stepper returned.
-    fn check_physical(&self, x: &[f64; N_STATES]) -> Result<(), String> {
+    /// Err naming the first state of `x` that is not finite (`finite` false: the flush's
+    /// answer) or lies beyond what the physics allows: the post-step guard, applied to whatever
+    /// the stepper returned.
+    fn check_physical(&self, x: &[f64; N_STATES], finite: bool) -> Result<(), String> {
         let name = |i: usize| {
             VARIABLES
                 .iter()
                 .find(|v| v.kind == Kind::Real && v.slot == STATE_SLOTS[i])
                 .map_or("?", |v| v.name)
         };
-        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+        if !finite {
+            let i = x.iter().position(|v| !v.is_finite()).unwrap_or(0);
             return Err(format!(
                 "the solution diverged: {} = {}",
                 name(i),
@@ -327,8 +329,7 @@ impl Plant {
         let front = self.control.start_position + x[DISTANCE];
         let wheelbase = self.car.params.wheelbase();
         let travel = speed * h;
-        let mech: [f64; 8] = std::array::from_fn(|i| x[i]);
-        let wk: [f64; WK_STATES] = std::array::from_fn(|i| x[COMFORT + i]);
+        let (mech, wk) = mech_and_wk(x);
         if self.profile == RoadProfile::Inputs {
             // The host's heights are affine over the step (their input derivatives, or held):
             // one exact step, under the LQR feedback without feed-forward where there is one.
@@ -341,8 +342,8 @@ impl Plant {
                 law,
                 h,
                 speed,
-                &mech,
-                &wk,
+                mech,
+                wk,
                 &road,
                 moment,
                 [0.0; 2],
@@ -382,8 +383,8 @@ impl Plant {
             law,
             h,
             speed,
-            &mech,
-            &wk,
+            mech,
+            wk,
             &road,
             moment,
             feedforward,
@@ -477,16 +478,15 @@ impl Plant {
                 ..Default::default()
             };
         }
-        let mech: [f64; 8] = std::array::from_fn(|i| x[i]);
-        let wk: [f64; WK_STATES] = std::array::from_fn(|i| x[COMFORT + i]);
+        let (mech, wk) = mech_and_wk(x);
         let e = self.exact.pieces(
             &self.car,
             &self.wk,
             LinearLaw::Passive,
             h,
             speed,
-            &mech,
-            &wk,
+            mech,
+            wk,
             &self.pieces[..=n],
             moment,
             &mut [0.0; 8],
@@ -848,6 +848,29 @@ fn road_ahead_near(road: &Road, x: f64, hint: &mut usize) -> (f64, f64) {
     }
 }
 
+/// `distance` + `travel` (m) with the rounding of the sums so far, `carry`, added back and the
+/// new one kept there (Knuth's TwoSum, exact): the distance is the sum of thousands of small
+/// steps, and rounding each in turn drifted it by 1e-13 of itself per second at 0.1 ms steps
+/// (the same at every step, so it added up), moving the road under the wheels by that much
+/// and the run away from one with other steps by 1e-12 of a peak.
+fn add_travel(distance: f64, travel: f64, carry: &mut f64) -> f64 {
+    let increment = travel + *carry;
+    let sum = distance + increment;
+    let back = sum - distance;
+    *carry = (distance - (sum - back)) + (increment - back);
+    sum
+}
+
+/// The mechanical and Wk states of `x`, as the exact step takes them (borrowed, not copied).
+fn mech_and_wk(x: &[f64; N_STATES]) -> (&[f64; 8], &[f64; WK_STATES]) {
+    // Both chunks lie inside the 20 states: the compiler drops the unreachable branches.
+    let (mech, rest) = x.split_first_chunk::<8>().unwrap_or_else(|| unreachable!());
+    let wk = rest[COMFORT - 8..]
+        .first_chunk::<WK_STATES>()
+        .unwrap_or_else(|| unreachable!());
+    (mech, wk)
+}
+
 /// The full state after an exact step from `x` that travelled `travel` m.
 fn exact_result(x: &[f64; N_STATES], e: &stepper::ExactStep, travel: f64) -> [f64; N_STATES] {
     let mut out = *x;
@@ -952,6 +975,9 @@ pub struct HalfCarModel {
     start_time: f64,
     initialized: bool,
     plant: Plant,
+    /// What rounding the travelled distance has dropped so far (m), added back at the next
+    /// step (see [`add_travel`]).
+    distance_carry: f64,
     /// d(vehicle_speed)/dt (m/s²) and d(pitch_moment)/dt (N·m/s) for the next step only.
     input_derivatives: [f64; 2],
     /// vehicle_speed (m/s) and pitch_moment (N·m) the model continues from: the host's values
@@ -1140,6 +1166,7 @@ impl Model for HalfCarModel {
             resources,
             time: 0.0,
             start_time: 0.0,
+            distance_carry: 0.0,
             initialized: false,
             plant: Plant::new(vehicle, control, mode),
             input_derivatives: [0.0; 2],
@@ -1393,7 +1420,21 @@ impl Model for HalfCarModel {
                 x
             }
         };
-        stepper::flush_negligible(&mut x, &NOMINALS);
+        // The speed is linear over the step: it travelled (v0 + v1)/2·h, whatever the stepper.
+        let distance = add_travel(
+            x0[DISTANCE],
+            0.5 * (v0 + v_end) * h,
+            &mut self.distance_carry,
+        );
+        let start = self.plant.control.start_position;
+        if let Some(c) = &mut self.plant.costate
+            && c.front == start + x[DISTANCE]
+        {
+            // The costate the stepper carries belongs to where the step ends.
+            c.front = start + distance;
+        }
+        x[DISTANCE] = distance;
+        let finite = stepper::flush_negligible(&mut x, &NOMINALS);
         let external = self.external.after(h);
         if self.plant.profile == RoadProfile::Inputs {
             // The bound follows the largest road height seen (a rig may shake by decimetres).
@@ -1405,7 +1446,7 @@ impl Model for HalfCarModel {
         }
         // The guard no stepper bypasses: nothing is committed unless the result is physical.
         self.plant
-            .check_physical(&x)
+            .check_physical(&x, finite)
             .map_err(|e| format!("{e} at t = {} s", num(t0 + h)))?;
         for (i, &s) in STATE_SLOTS.iter().enumerate() {
             self.reals[s] = x[i];
