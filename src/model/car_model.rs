@@ -329,27 +329,13 @@ impl Plant {
         let front = self.control.start_position + x[DISTANCE];
         let wheelbase = self.car.params.wheelbase();
         let travel = speed * h;
-        let (mech, wk) = mech_and_wk(x);
         if self.profile == RoadProfile::Inputs {
             // The host's heights are affine over the step (their input derivatives, or held):
             // one exact step, under the LQR feedback without feed-forward where there is one.
-            let (law, limit) = linear_law(self.mode, self.controller.as_ref(), &self.control)?;
             // do_step has put the inputs at the step's start here.
             let road = self.external;
-            let e = self.exact.step(
-                &self.car,
-                &self.wk,
-                law,
-                h,
-                speed,
-                mech,
-                wk,
-                &road,
-                moment,
-                [0.0; 2],
-                &mut [0.0; 8],
-                limit,
-            )?;
+            let span = Span { h, speed, moment };
+            let e = self.exact_on(x, span, &road, [0.0; 2], &mut [0.0; 8])?;
             return Some(exact_result(x, &e, travel));
         }
         let road = road_under(
@@ -372,12 +358,30 @@ impl Plant {
                 return self.preview_across_breakpoints(x, span, carried);
             }
         }
-        let (law, limit) = linear_law(self.mode, self.controller.as_ref(), &self.control)?;
-        let feedforward = match (&law, self.controller.as_ref()) {
-            (LinearLaw::Passive, _) | (_, None) => [0.0; 2],
+        let feedforward = match (self.mode, self.controller.as_ref()) {
+            (DamperMode::Passive, _) | (_, None) => [0.0; 2],
             (_, Some(c)) => c.feedforward(&self.road, front),
         };
-        let e = self.exact.step(
+        let span = Span { h, speed, moment };
+        let e = self.exact_on(x, span, &road, feedforward, &mut [0.0; 8])?;
+        Some(exact_result(x, &e, travel))
+    }
+
+    /// [`ExactStepper::step`] of `span` from the state `x` under the damper mode's linear law,
+    /// on the road `road` under the wheels, with the feed-forward's window-end forces
+    /// `feedforward` (N) and the preview costate `costate` (written back at the end).
+    fn exact_on(
+        &mut self,
+        x: &[f64; N_STATES],
+        span: Span,
+        road: &RoadInput,
+        feedforward: [f64; 2],
+        costate: &mut [f64; 8],
+    ) -> Option<stepper::ExactStep> {
+        let (law, limit) = linear_law(self.mode, self.controller.as_ref(), &self.control)?;
+        let (mech, wk) = mech_and_wk(x);
+        let Span { h, speed, moment } = span;
+        self.exact.step(
             &self.car,
             &self.wk,
             law,
@@ -385,13 +389,12 @@ impl Plant {
             speed,
             mech,
             wk,
-            &road,
+            road,
             moment,
             feedforward,
-            &mut [0.0; 8],
+            costate,
             limit,
-        )?;
-        Some(exact_result(x, &e, travel))
+        )
     }
 
     /// The passive step of `h` s split into pieces where the wheels cross road breakpoints

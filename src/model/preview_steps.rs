@@ -191,28 +191,15 @@ impl Plant {
     ) -> Option<([f64; N_STATES], [f64; 8])> {
         let Span { h, speed, moment } = span;
         let travel = speed * h;
-        let (law, limit) = linear_law(self.mode, self.controller.as_ref(), &self.control)?;
         let front = self.control.start_position + x[DISTANCE];
         let wheels = [front, front - self.car.params.wheelbase()];
-        let (mech, wk) = mech_and_wk(x);
         let e = if events.n == 0 {
             let road = road_under(&self.road, &mut self.road_hints, wheels, speed);
             let feedforward = ends.end_terms(&self.road, front, &mut self.window_hints);
-            self.exact.step(
-                &self.car,
-                &self.wk,
-                law,
-                h,
-                speed,
-                mech,
-                wk,
-                &road,
-                moment,
-                feedforward,
-                &mut g,
-                limit,
-            )?
+            self.exact_on(x, span, &road, feedforward, &mut g)?
         } else {
+            let (law, limit) = linear_law(self.mode, self.controller.as_ref(), &self.control)?;
+            let (mech, wk) = mech_and_wk(x);
             if matches!(law, LinearLaw::SemiActive(..)) {
                 return None;
             }
