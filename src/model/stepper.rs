@@ -91,9 +91,9 @@ type Augmented = SVector<f64, AUGMENTED>;
 type Transition = SMatrix<f64, AUGMENTED, AUGMENTED>;
 
 /// Rows of the fused propagation of one sub-interval: the moving states (mechanical and Wk),
-/// z̈ and a_w at the 5 Gauss nodes, the two demands at the 5 nodes and the end, and the
-/// preview costate.
-const FUSED: usize = COSTATE_AT + 8;
+/// z̈ and a_w at the 5 Gauss nodes, the two demands at the 5 nodes and the end, the preview
+/// costate, and the two relative velocities at the 5 nodes and the end.
+const FUSED: usize = VELOCITY_AT + 12;
 /// Where z̈ at the nodes starts in the fused rows (then a_w, then the demands [front, rear]
 /// at the 5 nodes and at the sub-interval's end).
 const HEAVE_AT: usize = ROAD_HEIGHT;
@@ -104,6 +104,11 @@ const UNCHECKED: usize = DEMAND_AT;
 /// Where the costate rows start: the rows a law with a force to check needs end here.
 const COSTATE_AT: usize = DEMAND_AT + 12;
 const CHECKED: usize = COSTATE_AT;
+/// The rows a law with a force to check and a costate needs end here.
+const WITH_COSTATE: usize = COSTATE_AT + 8;
+/// Where the relative velocities [front, rear] at the 5 nodes and at the end start: after the
+/// costate, as only the semi-active law reads them (its switching functions are d + c·v).
+const VELOCITY_AT: usize = WITH_COSTATE;
 
 /// The fused rows, column by column: a sub-interval is then the sum of the columns scaled by
 /// the state's entries, which vectorises (the SSE2 path skips the entries that are 0: the
@@ -368,9 +373,7 @@ struct Discretisation {
     /// F itself, then the rows giving z̈ and a_w, column by column: the Taylor series of a
     /// piece of road whose length has no cached e^{Fτ} ([`ExactStepper::taylor`]).
     generator: Fused,
-    /// Rows giving the checked signals ([`Checks`]) at each Gauss node, and at a
-    /// sub-interval's start.
-    check_rows: [Checks; 5],
+    /// Rows giving the checked signals ([`Checks`]) at a sub-interval's start.
     check: Checks,
     /// Bound on the bending of each switching function between two checked points, per unit
     /// of |z_j| at the sub-interval's start (see [`switching_margins`]).
@@ -378,10 +381,10 @@ struct Discretisation {
     weights: [f64; 5],
 }
 
-/// The signals an exact step checks, as rows on the augmented state: the demands d1, d2 (N),
-/// the relative velocities v1, v2 (m/s), and the semi-active switching functions
-/// d_i + c_min·v_i and d_i + c_max·v_i (N).
-type Checks = SMatrix<f64, 8, AUGMENTED>;
+/// The signals an exact step checks, as rows on the augmented state: the demands d1, d2 (N)
+/// and the relative velocities v1, v2 (m/s), from which the semi-active switching functions
+/// d_i + c_min·v_i and d_i + c_max·v_i (N) follow.
+type Checks = SMatrix<f64, 4, AUGMENTED>;
 
 impl Default for Discretisation {
     fn default() -> Self {
@@ -390,7 +393,6 @@ impl Default for Discretisation {
             fused: [[0.0; FUSED]; AUGMENTED],
             sub: 0.0,
             generator: [[0.0; FUSED]; AUGMENTED],
-            check_rows: [Checks::zeros(); 5],
             check: Checks::zeros(),
             bend: SMatrix::zeros(),
             weights: [0.0; 5],
@@ -512,15 +514,9 @@ fn generator(
             _ => {}
         }
         let v = relative_velocity(car, mech.as_slice());
-        let (demand, c) = match law {
-            LinearLaw::Passive => (Forces::zeros(), [0.0; 2]),
-            LinearLaw::Feedback(k) => (
-                feedforward - k.gain * car.relative_state(&mech, &road),
-                [0.0; 2],
-            ),
-            LinearLaw::SemiActive(k, c, _) => {
-                (feedforward - k.gain * car.relative_state(&mech, &road), c)
-            }
+        let demand = match controller {
+            None => Forces::zeros(),
+            Some(k) => feedforward - k.gain * car.relative_state(&mech, &road),
         };
         let u = match law {
             LinearLaw::SemiActive(_, c, regions) => {
@@ -535,8 +531,6 @@ fn generator(
         for i in 0..2 {
             check[(i, j)] = demand[i];
             check[(2 + i, j)] = v[i];
-            check[(4 + i, j)] = demand[i] + c[0] * v[i];
-            check[(6 + i, j)] = demand[i] + c[1] * v[i];
         }
         if !(WK..ROAD_HEIGHT).contains(&j)
             && j != MOMENT_RATE
@@ -569,21 +563,27 @@ fn generator(
 }
 
 /// The rows `c`·e^{Fτ_i} at every `taus[i]` by one series Σ c·F^n·τ_i^n/n!: the products c·F^n
-/// are shared, each node only scales them. Summed until the term of the longest τ is below
+/// are shared, each point only scales them. Summed until the term of the longest τ is below
 /// [`TAYLOR_TOLERANCE`] of every entry's largest term (τ ≤ 1 ms: see [`TAYLOR_LONGEST`] for the
 /// digits the growing terms cost, 2 at worst); 60 terms at most, far more than 1 ms needs.
-fn rows_at<const R: usize, const N: usize>(
+/// With `bending`, also their second derivatives c·F²·e^{Fτ_i} = Σ c·F^n·τ_i^{n−2}/(n−2)!
+/// from the same products (else zeros).
+fn rows_at<const R: usize, const N: usize, const P: usize>(
     f: &SMatrix<f64, N, N>,
     c: SMatrix<f64, R, N>,
-    taus: &[f64; 5],
-) -> [SMatrix<f64, R, N>; 5] {
+    taus: &[f64; P],
+    bending: bool,
+) -> ([SMatrix<f64, R, N>; P], [SMatrix<f64, R, N>; P]) {
     let longest = taus.iter().fold(0.0, |m: f64, t| m.max(*t));
-    let mut sums = [c; 5];
+    let mut sums = [c; P];
+    let mut second = [SMatrix::zeros(); P];
     if longest <= 0.0 {
-        return sums;
+        return (sums, second);
     }
     let ratios = taus.map(|t| t / longest);
-    let mut powers = [1.0; 5];
+    let mut powers = [1.0; P];
+    // (τ_i/τ_max)^(n−2) from the term n = 2 on.
+    let mut lagged = [1.0; P];
     let mut term = c;
     let mut largest = c.abs();
     for n in 1..60 {
@@ -591,6 +591,14 @@ fn rows_at<const R: usize, const N: usize>(
         for ((sum, power), ratio) in sums.iter_mut().zip(&mut powers).zip(ratios) {
             *power *= ratio;
             *sum += term * *power;
+        }
+        if bending && n >= 2 {
+            // term = c·F^n·τ_max^n/n!: times n(n−1)/τ_max² it is c·F^n·τ_max^(n−2)/(n−2)!.
+            let weight = (n * (n - 1)) as f64 / (longest * longest);
+            for ((d2, lag), ratio) in second.iter_mut().zip(&mut lagged).zip(ratios) {
+                *d2 += term * (weight * *lag);
+                *lag *= ratio;
+            }
         }
         largest = largest.zip_map(&term, |l, t| l.max(t.abs()));
         if term
@@ -601,7 +609,14 @@ fn rows_at<const R: usize, const N: usize>(
             break;
         }
     }
-    sums
+    (sums, second)
+}
+
+/// The `R`×`C` rows `r` as the leading block of 6 rows on the augmented state.
+fn widen<const R: usize, const C: usize>(r: &SMatrix<f64, R, C>) -> SMatrix<f64, 6, AUGMENTED> {
+    let mut out = SMatrix::<f64, 6, AUGMENTED>::zeros();
+    out.fixed_view_mut::<R, C>(0, 0).copy_from(r);
+    out
 }
 
 /// e^{F·τ} − I of an F whose states from [`BASE`] on neither move nor move the others (their
@@ -623,11 +638,17 @@ where
     exp_minus_identity(a).unwrap_or_else(|| a.exp() - SMatrix::<f64, N, N>::identity())
 }
 
-/// `rows`·`z`, the rows borrowed: `d.check * z` on a cached slot's field moves its 2 kB into
-/// the product first (a memcpy per check, 17 a semi-active step).
+/// The margins `bend`·|z| (see [`switching_margins`]), the bound's columns read in place.
 #[inline(always)]
-fn rows_times<const R: usize>(rows: &SMatrix<f64, R, AUGMENTED>, z: &Augmented) -> SVector<f64, R> {
-    rows * z
+fn bending_margin(bend: &SMatrix<f64, 6, AUGMENTED>, z: &[f64; AUGMENTED]) -> [f64; 6] {
+    let mut margin = [0.0; 6];
+    for (column, zj) in bend.as_slice().chunks_exact(6).zip(z) {
+        let size = zj.abs();
+        for (m, b) in margin.iter_mut().zip(column) {
+            *m += b * size;
+        }
+    }
+    margin
 }
 
 /// Longest gap between two checked points of a sub-interval, as a fraction of it: its start,
@@ -761,7 +782,6 @@ impl Discretisation {
         } else {
             increment_of(&(f * sub))
         };
-        let full = increment + Transition::identity();
         d.sub = sub;
         for (j, column) in d.generator.iter_mut().enumerate() {
             for i in 0..BASE {
@@ -776,48 +796,46 @@ impl Discretisation {
             }
         }
         d.check = check;
-        let end_demand = check.fixed_rows::<2>(0) * full;
-        let switching = matches!(law, LinearLaw::SemiActive(..));
-        let taus = GAUSS_NODES.map(|x| 0.5 * sub * (1.0 + x));
-        // Only rows of e^{Fτ} at the nodes are needed, c·e^{Fτ}, by one shared series for
-        // all five nodes: z̈, a_w and the demands, and for the semi-active law the checked
-        // signals and the bending rows S·F² of its switching functions.
-        let mut rows = SMatrix::<f64, 16, AUGMENTED>::zeros();
+        // Only rows of e^{Fτ} are needed, c·e^{Fτ}, at the sub-interval's start, its five
+        // nodes and its end, by one shared series: z̈, a_w and the demands, and for the
+        // semi-active law the relative velocities and, from the same series, their second
+        // derivatives and the demands' (the bending of its switching functions).
+        let mut taus = [sub; 7];
+        taus[0] = 0.0;
+        for (t, x) in taus[1..6].iter_mut().zip(GAUSS_NODES) {
+            *t = 0.5 * sub * (1.0 + x);
+        }
+        let mut rows = SMatrix::<f64, 6, AUGMENTED>::zeros();
         rows.set_row(0, &heave.transpose());
         rows.set_row(1, &weighted.transpose());
-        rows.fixed_rows_mut::<8>(2).copy_from(&check);
-        let bending = if switching {
-            check.fixed_rows::<6>(2) * f * f
-        } else {
-            SMatrix::zeros()
+        rows.fixed_rows_mut::<4>(2).copy_from(&check);
+        let (values, second) = match law {
+            LinearLaw::Passive => {
+                let head = rows.fixed_view::<4, BASE>(0, 0).into_owned();
+                let f_head = f.fixed_view::<BASE, BASE>(0, 0).into_owned();
+                let (values, _) = rows_at(&f_head, head, &taus, false);
+                (values.map(|r| widen(&r)), [SMatrix::zeros(); 7])
+            }
+            LinearLaw::Feedback(_) => {
+                let (values, _) = rows_at(&f, rows.fixed_rows::<4>(0).into_owned(), &taus, false);
+                (values.map(|r| widen(&r)), [SMatrix::zeros(); 7])
+            }
+            LinearLaw::SemiActive(..) => rows_at(&f, rows, &taus, true),
         };
-        rows.fixed_rows_mut::<6>(10).copy_from(&bending);
-        let series = if passive {
-            let head = rows.fixed_view::<4, BASE>(0, 0).into_owned();
-            let f_head = f.fixed_view::<BASE, BASE>(0, 0).into_owned();
-            rows_at(&f_head, head, &taus).map(|r| {
-                let mut out = SMatrix::<f64, 16, AUGMENTED>::zeros();
-                out.fixed_view_mut::<4, BASE>(0, 0).copy_from(&r);
-                out
-            })
-        } else if switching {
-            rows_at(&f, rows, &taus)
-        } else {
-            rows_at(&f, rows.fixed_rows::<4>(0).into_owned(), &taus).map(|r| {
-                let mut out = SMatrix::<f64, 16, AUGMENTED>::zeros();
-                out.fixed_rows_mut::<4>(0).copy_from(&r);
-                out
-            })
-        };
-        for (i, rows) in series.iter().enumerate() {
-            d.check_rows[i] = rows.fixed_rows::<8>(2).into_owned();
+        for (i, rows) in values[1..].iter().enumerate() {
             for (j, column) in d.fused.iter_mut().enumerate() {
-                column[HEAVE_AT + i] = rows[(0, j)];
-                column[WEIGHTED_AT + i] = rows[(1, j)];
+                if i < 5 {
+                    column[HEAVE_AT + i] = rows[(0, j)];
+                    column[WEIGHTED_AT + i] = rows[(1, j)];
+                }
                 column[DEMAND_AT + 2 * i] = rows[(2, j)];
                 column[DEMAND_AT + 2 * i + 1] = rows[(3, j)];
+                column[VELOCITY_AT + 2 * i] = rows[(4, j)];
+                column[VELOCITY_AT + 2 * i + 1] = rows[(5, j)];
             }
-            d.weights[i] = 0.5 * sub * GAUSS_WEIGHTS[i];
+        }
+        for (w, g) in d.weights.iter_mut().zip(GAUSS_WEIGHTS) {
+            *w = 0.5 * sub * g;
         }
         for (j, column) in d.fused.iter_mut().enumerate() {
             for i in 0..ROAD_HEIGHT {
@@ -826,15 +844,21 @@ impl Discretisation {
             for i in 0..8 {
                 column[COSTATE_AT + i] = increment[(COSTATE + i, j)];
             }
-            column[DEMAND_AT + 10] = end_demand[(0, j)];
-            column[DEMAND_AT + 11] = end_demand[(1, j)];
         }
-        d.bend = if switching {
-            let at_nodes = series.map(|r| r.fixed_rows::<6>(10).into_owned());
-            let ends = [bending, bending * full];
-            switching_margins(at_nodes.iter().chain(&ends), CHECK_GAP * sub)
-        } else {
-            SMatrix::zeros()
+        d.bend = match law {
+            LinearLaw::SemiActive(_, c, _) => {
+                // S·F²·e^{Fτ} of s = [v, d + c_min·v, d + c_max·v] at the seven points.
+                let bending = second.map(|r| {
+                    let (demand, velocity) = (r.fixed_rows::<2>(2), r.fixed_rows::<2>(4));
+                    let mut s = SMatrix::<f64, 6, AUGMENTED>::zeros();
+                    s.fixed_rows_mut::<2>(0).copy_from(&velocity);
+                    s.fixed_rows_mut::<2>(2).copy_from(&(demand + velocity * c[0]));
+                    s.fixed_rows_mut::<2>(4).copy_from(&(demand + velocity * c[1]));
+                    s
+                });
+                switching_margins(bending.iter(), CHECK_GAP * sub)
+            }
+            _ => SMatrix::zeros(),
         };
         d.key = Some(key);
     }
@@ -889,6 +913,8 @@ impl ExactStepper {
                 weighted_dose: 0.0,
             });
         }
+        // The demands (N) and relative velocities (m/s) at the start (semi-active only).
+        let mut start = ([0.0; 2], [0.0; 2]);
         let law = match law {
             LinearLaw::SemiActive(k, c, _) => {
                 // The region pair at the step start decides the law of the whole step.
@@ -900,6 +926,7 @@ impl ExactStepper {
                 let demand = Forces::from(feedforward) + k.costate_force * g - k.gain * xr;
                 let v = relative_velocity(car, mech);
                 let regions = [0, 1].map(|i| region(demand[i], v[i], c[0], c[1]));
+                start = (demand.into(), v);
                 LinearLaw::SemiActive(k, c, regions)
             }
             other => other,
@@ -921,7 +948,7 @@ impl ExactStepper {
                 for _ in 0..parts {
                     // The demands at the nodes and at the end; the end is the next start.
                     if carried {
-                        let acc = combine::<FUSED, AUGMENTED>(&d.fused, &z, self.fma);
+                        let acc = combine::<WITH_COSTATE, AUGMENTED>(&d.fused, &z, self.fma);
                         if !within(&acc[DEMAND_AT..CHECKED]) {
                             return None;
                         }
@@ -935,45 +962,53 @@ impl ExactStepper {
                     }
                 }
             }
-            LinearLaw::SemiActive(..) => {
+            LinearLaw::SemiActive(_, c, _) => {
                 // Signs the switching functions (v, d + c_min·v, d + c_max·v) keep over the
                 // step, every one clear of 0 by the bending margin at every checked point
                 // (and |v| ≥ 1e-9 m/s, so the projection's rule for tiny v cannot apply at
                 // the points; between them a dip below 1e-9 m/s changes the force by under
-                // c_max·1e-9 N).
-                let mut zv = Augmented::from(z);
-                let signs = (d.check.fixed_rows::<6>(2) * zv).map(f64::signum);
-                let clear = |s: SVector<f64, 8>, margin: &SVector<f64, 6>| {
-                    within(&[s[0], s[1]])
+                // c_max·1e-9 N). The fused rows give d and v at the nodes and the end.
+                let switching = |d: &[f64], v: &[f64]| {
+                    [
+                        v[0],
+                        v[1],
+                        d[0] + c[0] * v[0],
+                        d[1] + c[0] * v[1],
+                        d[0] + c[1] * v[0],
+                        d[1] + c[1] * v[1],
+                    ]
+                };
+                let signs = switching(&start.0, &start.1).map(f64::signum);
+                let clear = |d: &[f64], v: &[f64], margin: &[f64; 6]| {
+                    let s = switching(d, v);
+                    within(d)
                         && (0..6).all(|i| {
-                            let x = s[2 + i] * signs[i];
+                            let x = s[i] * signs[i];
                             x > margin[i] && (i >= 2 || x >= 1e-9)
                         })
                 };
-                let mut margin = rows_times(&d.bend, &zv.abs());
-                if !clear(rows_times(&d.check, &zv), &margin) {
-                    return None;
-                }
+                let (mut demand, mut velocity) = start;
                 for _ in 0..parts {
-                    if !d.check_rows.iter().all(|rows| clear(rows * zv, &margin)) {
+                    let margin = bending_margin(&d.bend, &z);
+                    if !clear(&demand, &velocity, &margin) {
                         return None;
                     }
-                    if carried {
-                        let acc = combine::<FUSED, AUGMENTED>(&d.fused, &z, self.fma);
-                        d.advance(&acc, &mut z, &mut sums);
+                    let acc = if carried {
+                        combine::<FUSED, AUGMENTED>(&d.fused, &z, self.fma)
                     } else {
-                        let acc = combine_base::<UNCHECKED>(&d.fused, &z, inputs, self.fma);
-                        d.advance(&acc, &mut z, &mut sums);
+                        // The costate's rows are 0 on these columns: they add nothing.
+                        combine_base::<FUSED>(&d.fused, &z, inputs, self.fma)
+                    };
+                    for i in 0..6 {
+                        let at = 2 * i;
+                        let (d, v) = (&acc[DEMAND_AT + at..], &acc[VELOCITY_AT + at..]);
+                        if !clear(&d[..2], &v[..2], &margin) {
+                            return None;
+                        }
                     }
-                    zv = Augmented::from(z);
-                    // The end against this sub-interval's margin, then its own for the next.
-                    if !clear(rows_times(&d.check, &zv), &margin) {
-                        return None;
-                    }
-                    margin = rows_times(&d.bend, &zv.abs());
-                    if !clear(rows_times(&d.check, &zv), &margin) {
-                        return None;
-                    }
+                    d.advance(&acc, &mut z, &mut sums);
+                    demand = [acc[DEMAND_AT + 10], acc[DEMAND_AT + 11]];
+                    velocity = [acc[VELOCITY_AT + 10], acc[VELOCITY_AT + 11]];
                 }
             }
         }
@@ -1072,7 +1107,7 @@ impl ExactStepper {
                         return None;
                     }
                     for _ in 0..key.2 {
-                        let acc = combine::<FUSED, AUGMENTED>(&d.fused, &z, self.fma);
+                        let acc = combine::<WITH_COSTATE, AUGMENTED>(&d.fused, &z, self.fma);
                         if !within(&acc[DEMAND_AT..CHECKED]) {
                             return None;
                         }
@@ -1269,7 +1304,7 @@ impl Discretisation {
         for (zi, dz) in z[..ROAD_HEIGHT].iter_mut().zip(&acc[..ROAD_HEIGHT]) {
             *zi += dz;
         }
-        if let Some(g) = acc.get(COSTATE_AT..FUSED) {
+        if let Some(g) = acc.get(COSTATE_AT..WITH_COSTATE) {
             for (zi, dz) in z[COSTATE..].iter_mut().zip(g) {
                 *zi += dz;
             }
