@@ -7,7 +7,7 @@ use super::damper::{self, DamperMode};
 use super::halfcar::{Corners, Forces, HalfCar, MechState, RATE, RoadInput};
 use super::params::{self, ControlParams, VehicleParams};
 use super::preview::PreviewController;
-use super::preview_costate::{Costate, CostateEnds};
+use super::preview_costate::{Costate, CostateEnds, CostateFlows};
 use super::reuse::Reused;
 use super::road::Road;
 use super::road_source::{self, ExternalRoad, RoadProfile};
@@ -156,6 +156,8 @@ struct Plant {
     costate: Option<Costate>,
     /// The costate's jumps and window-end forces for the last speed asked (derived data).
     costate_ends: Option<CostateEnds>,
+    /// The costate's flows over recurring lengths (derived data, see [`CostateFlows`]).
+    costate_flows: CostateFlows,
     /// The pieces of the step in progress, allocated with the instance (a 6 kB array
     /// initialised on the stack at every step across breakpoints cost more than the rest of
     /// the step's bookkeeping).
@@ -204,6 +206,7 @@ impl Plant {
             exact: ExactStepper::default(),
             costate: None,
             costate_ends: None,
+            costate_flows: CostateFlows::default(),
             pieces: Box::new([stepper::Piece::default(); stepper::MAX_PIECES]),
             kinks: vec![0.0; 3 * MAX_KINKS],
         }
@@ -267,6 +270,7 @@ impl Plant {
         self.exact.invalidate();
         self.costate = None;
         self.costate_ends = None;
+        self.costate_flows.clear();
         // Wheelbase or preview distance may have changed: prepare the kernel again on next use.
         self.preview_speed = f64::NAN;
     }

@@ -117,8 +117,7 @@ impl CostateEnds {
 
     /// e^{−A_clᵀτ}·g: the costate `tau` s on with no crossing, by Taylor series on pieces of at
     /// most 1 ms (|A_cl|·1 ms stays below a few), each summed to rounding.
-    pub fn propagate(
-        &self,
+    pub fn propagate_series(
         c: &PreviewController,
         g: &SVector<f64, 8>,
         tau: f64,
@@ -184,6 +183,63 @@ impl CostateEnds {
             }
         }
         g.into()
+    }
+}
+
+/// Flows e^{−A_clᵀτ} kept for the lengths τ that recur between crossings (the paper bump's
+/// 1 mm segments pass a line every 90 µs at 40 km/h), so that carrying g across one costs an
+/// 8×8 product instead of a Taylor series; derived data, dropped with the controller.
+#[derive(Debug, Clone, Default)]
+pub struct CostateFlows {
+    /// (τ in s, e^{−A_clᵀτ}); τ = 0 marks an empty entry.
+    flows: [(f64, M8); FLOWS],
+    /// The entry the next new length replaces (oldest first).
+    next: usize,
+    /// The last length no flow served: a second one within reach gets a flow.
+    wanted: f64,
+}
+
+/// Flows kept at once: the three lines' crossings interleave into a few recurring gaps.
+const FLOWS: usize = 4;
+
+/// How far (relative) a length may be from a kept flow's and still use it, corrected to first
+/// order: τ comes from differences of distances and differs in its last bits from step to step
+/// (1e-13 of 90 µs), and for |τ − τ0| ≤ 1e-9·τ0 ≤ 1e-12 s the neglected ½‖A_cl·(τ − τ0)‖² is
+/// below 1e-17 (‖A_cl‖ ≲ 5000 1/s, a tire's stiffness over an unsprung mass).
+const FLOW_REACH: f64 = 1e-9;
+
+impl CostateFlows {
+    /// Forgets the flows (the controller changed).
+    pub fn clear(&mut self) {
+        *self = Self::default();
+    }
+
+    /// e^{−A_clᵀτ}·g as [`CostateEnds::propagate`] computes it, by a kept flow where `tau`
+    /// recurs.
+    pub fn propagate(
+        &mut self,
+        c: &PreviewController,
+        g: &SVector<f64, 8>,
+        tau: f64,
+    ) -> SVector<f64, 8> {
+        let near = |t: f64| t > 0.0 && (tau - t).abs() <= FLOW_REACH * t;
+        if let Some((t, flow)) = self.flows.iter().find(|(t, _)| near(*t)) {
+            let moved = flow * g;
+            // e^{−A_clᵀ(τ − τ0)} ≈ I − A_clᵀ·(τ − τ0): exact to rounding this close.
+            return moved - c.closed_loop().tr_mul(&moved) * (tau - t);
+        }
+        if !near(self.wanted) {
+            self.wanted = tau;
+            return CostateEnds::propagate_series(c, g, tau);
+        }
+        let flow = M8::from_fn(|i, j| {
+            let unit = SVector::<f64, 8>::from_fn(|k, _| if k == j { 1.0 } else { 0.0 });
+            CostateEnds::propagate_series(c, &unit, tau)[i]
+        });
+        self.flows[self.next] = (tau, flow);
+        self.next = (self.next + 1) % FLOWS;
+        self.wanted = f64::NAN;
+        flow * g
     }
 }
 

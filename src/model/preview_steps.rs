@@ -261,7 +261,7 @@ impl Plant {
     /// `speed` (a step that RK4 takes): e^{−A_clᵀτ} between the crossings, their jumps at
     /// them.
     fn costate_through(
-        &self,
+        &mut self,
         distance: f64,
         h: f64,
         speed: f64,
@@ -281,11 +281,11 @@ impl Plant {
         let mut g = SVector::<f64, 8>::from(g);
         let mut t = 0.0;
         for k in 0..events.n {
-            g = ends.propagate(c, &g, events.time[k] - t);
+            g = self.costate_flows.propagate(c, &g, events.time[k] - t);
             g += events.jump(k, ends);
             t = events.time[k];
         }
-        Some(ends.propagate(c, &g, h - t).into())
+        Some(self.costate_flows.propagate(c, &g, h - t).into())
     }
 }
 
