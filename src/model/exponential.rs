@@ -13,6 +13,7 @@
 //! with ω² ≈ 4e5 s⁻², a road height to a tire with 1), and a norm a thousand times the spectral
 //! radius would cost digits in the small entries and squarings for nothing.
 
+use super::dense::mul;
 use nalgebra::{Const, DimMin, SMatrix};
 
 /// Radix of the balancing: powers of 2 scale a matrix exactly.
@@ -132,34 +133,36 @@ where
     let (u, v, squarings) = match PADE_LOW.iter().find(|(_, theta)| norm <= *theta) {
         Some((c, _)) => {
             // Σ b_k·x^k split by parity, from the even powers x², x⁴, … up to x^{m−1}.
-            let x2 = b * b;
+            let x2 = mul(&b, &b);
             let (mut odd, mut even) = (identity * c[1], identity * c[0]);
             let mut power = x2;
             for k in (2..c.len()).step_by(2) {
                 if k > 2 {
-                    power *= x2;
+                    power = mul(&power, &x2);
                 }
                 even += power * c[k];
                 if let Some(&ck) = c.get(k + 1) {
                     odd += power * ck;
                 }
             }
-            (b * odd, even, 0)
+            (mul(&b, &odd), even, 0)
         }
         None => {
             let squarings = (norm / THETA_13).log2().ceil().max(0.0) as i32;
             let x = b * 2f64.powi(-squarings);
-            let x2 = x * x;
-            let x4 = x2 * x2;
-            let x6 = x4 * x2;
+            let x2 = mul(&x, &x);
+            let x4 = mul(&x2, &x2);
+            let x6 = mul(&x4, &x2);
             let c = &PADE_13;
-            let u = x
-                * (x6 * (x6 * c[13] + x4 * c[11] + x2 * c[9])
+            let u = mul(
+                &x,
+                &(mul(&x6, &(x6 * c[13] + x4 * c[11] + x2 * c[9]))
                     + x6 * c[7]
                     + x4 * c[5]
                     + x2 * c[3]
-                    + identity * c[1]);
-            let v = x6 * (x6 * c[12] + x4 * c[10] + x2 * c[8])
+                    + identity * c[1]),
+            );
+            let v = mul(&x6, &(x6 * c[12] + x4 * c[10] + x2 * c[8]))
                 + x6 * c[6]
                 + x4 * c[4]
                 + x2 * c[2]
@@ -170,7 +173,7 @@ where
     let mut e = (v - u).lu().solve(&(u * 2.0))?;
     for _ in 0..squarings {
         // e^{2X} − I = (e^X − I)² + 2·(e^X − I).
-        e = e * e + e * 2.0;
+        e = mul(&e, &e) + e * 2.0;
     }
     Some(SMatrix::from_fn(|i, j| e[(i, j)] * d[i] / d[j]))
 }

@@ -4,6 +4,7 @@
 pub mod car_model;
 pub mod comfort;
 pub mod damper;
+pub mod dense;
 pub mod exponential;
 pub mod halfcar;
 pub mod iso8608;

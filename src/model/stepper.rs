@@ -575,41 +575,50 @@ fn rows_at<const R: usize, const N: usize, const P: usize>(
     bending: bool,
 ) -> ([SMatrix<f64, R, N>; P], [SMatrix<f64, R, N>; P]) {
     let longest = taus.iter().fold(0.0, |m: f64, t| m.max(*t));
-    let mut sums = [c; P];
-    let mut second = [SMatrix::zeros(); P];
     if longest <= 0.0 {
-        return (sums, second);
+        return ([c; P], [SMatrix::zeros(); P]);
     }
+    // Transposed, the rows are columns: Fᵀ·termᵀ runs down columns of N (see `dense`).
+    let f_t = f.transpose();
+    let mut term = c.transpose();
+    let mut sums = [term; P];
+    let mut second = [SMatrix::<f64, N, R>::zeros(); P];
     let ratios = taus.map(|t| t / longest);
     let mut powers = [1.0; P];
     // (τ_i/τ_max)^(n−2) from the term n = 2 on.
     let mut lagged = [1.0; P];
-    let mut term = c;
-    let mut largest = c.abs();
+    let mut largest = term.abs();
+    let add = |sum: &mut SMatrix<f64, N, R>, term: &SMatrix<f64, N, R>, scale: f64| {
+        for (s, t) in sum.as_mut_slice().iter_mut().zip(term.as_slice()) {
+            *s += t * scale;
+        }
+    };
     for n in 1..60 {
-        term = term * f * (longest / n as f64);
+        term = super::dense::mul(&f_t, &term);
+        let scale = longest / n as f64;
+        let mut going = false;
+        for (t, l) in term.as_mut_slice().iter_mut().zip(largest.as_mut_slice()) {
+            *t *= scale;
+            *l = l.max(t.abs());
+            going |= t.abs() > TAYLOR_TOLERANCE * *l;
+        }
         for ((sum, power), ratio) in sums.iter_mut().zip(&mut powers).zip(ratios) {
             *power *= ratio;
-            *sum += term * *power;
+            add(sum, &term, *power);
         }
         if bending && n >= 2 {
             // term = c·F^n·τ_max^n/n!: times n(n−1)/τ_max² it is c·F^n·τ_max^(n−2)/(n−2)!.
             let weight = (n * (n - 1)) as f64 / (longest * longest);
             for ((d2, lag), ratio) in second.iter_mut().zip(&mut lagged).zip(ratios) {
-                *d2 += term * (weight * *lag);
+                add(d2, &term, weight * *lag);
                 *lag *= ratio;
             }
         }
-        largest = largest.zip_map(&term, |l, t| l.max(t.abs()));
-        if term
-            .iter()
-            .zip(largest.iter())
-            .all(|(t, l)| t.abs() <= TAYLOR_TOLERANCE * l)
-        {
+        if !going {
             break;
         }
     }
-    (sums, second)
+    (sums.map(|s| s.transpose()), second.map(|s| s.transpose()))
 }
 
 /// The `R`×`C` rows `r` as the leading block of 6 rows on the augmented state.
