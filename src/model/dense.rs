@@ -45,11 +45,103 @@ fn product<const FMA: bool, const R: usize, const K: usize, const C: usize>(
             }
             let ak = &columns[k * R..(k + 1) * R];
             for (o, &x) in column.iter_mut().zip(ak) {
-                *o = if FMA { x.mul_add(bkj, *o) } else { *o + x * bkj };
+                *o = if FMA {
+                    x.mul_add(bkj, *o)
+                } else {
+                    *o + x * bkj
+                };
             }
         }
     }
     out
+}
+
+/// x with a·x = b, by Gaussian elimination with partial pivoting (column updates, AVX2 and
+/// FMA where the CPU has them); None where a pivot is 0 or the result not finite.
+pub fn solve<const N: usize, const C: usize>(
+    a: &SMatrix<f64, N, N>,
+    b: &SMatrix<f64, N, C>,
+) -> Option<SMatrix<f64, N, C>> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the running CPU reported AVX2 and FMA.
+        return unsafe { solve_fma(a, b) };
+    }
+    elimination::<false, N, C>(a, b)
+}
+
+/// [`solve`] compiled for AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn solve_fma<const N: usize, const C: usize>(
+    a: &SMatrix<f64, N, N>,
+    b: &SMatrix<f64, N, C>,
+) -> Option<SMatrix<f64, N, C>> {
+    elimination::<true, N, C>(a, b)
+}
+
+/// `column[i] −= factor[i]·scale` for every i (see [`product`] for `FMA`).
+#[inline(always)]
+fn subtract<const FMA: bool>(column: &mut [f64], factor: &[f64], scale: f64) {
+    for (o, &f) in column.iter_mut().zip(factor) {
+        *o = if FMA {
+            (-f).mul_add(scale, *o)
+        } else {
+            *o - f * scale
+        };
+    }
+}
+
+/// The body of [`solve`].
+#[inline(always)]
+fn elimination<const FMA: bool, const N: usize, const C: usize>(
+    a: &SMatrix<f64, N, N>,
+    b: &SMatrix<f64, N, C>,
+) -> Option<SMatrix<f64, N, C>> {
+    let mut a = *a;
+    let mut x = *b;
+    for k in 0..N {
+        let pivot = (k..N).max_by(|&i, &j| a[(i, k)].abs().total_cmp(&a[(j, k)].abs()))?;
+        if a[(pivot, k)] == 0.0 {
+            return None;
+        }
+        if pivot != k {
+            a.swap_rows(k, pivot);
+            x.swap_rows(k, pivot);
+        }
+        // Column k below the pivot becomes the multipliers l_ik = a_ik / a_kk.
+        let inverse = 1.0 / a[(k, k)];
+        let entries = a.as_mut_slice();
+        for v in &mut entries[k * N + k + 1..(k + 1) * N] {
+            *v *= inverse;
+        }
+        let (left, right) = entries.split_at_mut((k + 1) * N);
+        let multipliers = &left[k * N + k + 1..];
+        for column in right.chunks_exact_mut(N) {
+            let pivot_row = column[k];
+            if pivot_row != 0.0 {
+                subtract::<FMA>(&mut column[k + 1..], multipliers, pivot_row);
+            }
+        }
+        for column in x.as_mut_slice().chunks_exact_mut(N) {
+            let pivot_row = column[k];
+            if pivot_row != 0.0 {
+                subtract::<FMA>(&mut column[k + 1..], multipliers, pivot_row);
+            }
+        }
+    }
+    // Back substitution with the upper triangle, column by column of it.
+    let entries = a.as_slice();
+    for column in x.as_mut_slice().chunks_exact_mut(N) {
+        for k in (0..N).rev() {
+            let value = column[k] / entries[k * N + k];
+            column[k] = value;
+            if value != 0.0 {
+                subtract::<FMA>(&mut column[..k], &entries[k * N..k * N + k], value);
+            }
+        }
+    }
+    x.iter().all(|v| v.is_finite()).then_some(x)
 }
 
 #[cfg(test)]
@@ -67,8 +159,31 @@ mod tests {
         let ours = mul(&a, &b);
         let theirs = a * b;
         let scale = (a.abs() * b.abs()).amax();
-        assert!((ours - theirs).amax() <= 4.0 * f64::EPSILON * scale, "{ours} vs {theirs}");
+        assert!(
+            (ours - theirs).amax() <= 4.0 * f64::EPSILON * scale,
+            "{ours} vs {theirs}"
+        );
         assert_eq!(product::<false, 7, 5, 3>(&a, &b).shape(), (7, 3));
         assert!((product::<false, 7, 5, 3>(&a, &b) - theirs).amax() <= 4.0 * f64::EPSILON * scale);
+    }
+
+    /// A system that needs pivoting (a 0 on the diagonal) against its known solution, both
+    /// paths, to 1e-14 (the matrix's condition number is about 30); a singular one gives None.
+    #[test]
+    fn systems_are_solved_with_pivoting() {
+        let a = SMatrix::<f64, 4, 4>::new(
+            0.0, 2.0, 1.0, 0.5, 1.0, 0.0, 3.0, 1.0, 4.0, 1.0, 0.0, 2.0, 1.0, 1.0, 1.0, 5.0,
+        );
+        let x = SMatrix::<f64, 4, 2>::from_fn(|i, j| {
+            (i as f64 + 1.0) * if j == 0 { 1.0 } else { -0.5 }
+        });
+        let b = a * x;
+        for solved in [solve(&a, &b), elimination::<false, 4, 2>(&a, &b)] {
+            let solved = solved.expect("a regular system");
+            assert!((solved - x).amax() <= 1e-14 * x.amax(), "{solved} vs {x}");
+        }
+        let mut singular = a;
+        singular.set_column(2, &SMatrix::<f64, 4, 1>::zeros());
+        assert!(solve(&singular, &b).is_none());
     }
 }

@@ -13,7 +13,7 @@
 //! with ω² ≈ 4e5 s⁻², a road height to a tire with 1), and a norm a thousand times the spectral
 //! radius would cost digits in the small entries and squarings for nothing.
 
-use super::dense::mul;
+use super::dense::{mul, solve};
 use nalgebra::{Const, DimMin, SMatrix};
 
 /// Radix of the balancing: powers of 2 scale a matrix exactly.
@@ -82,8 +82,16 @@ fn balance<const N: usize>(a: &SMatrix<f64, N, N>) -> (SMatrix<f64, N, N>, [f64;
     for _ in 0..SWEEPS {
         let mut done = true;
         for i in 0..N {
-            let column: f64 = b.column(i).iter().map(|v| v.abs()).sum::<f64>() - b[(i, i)].abs();
-            let row: f64 = b.row(i).iter().map(|v| v.abs()).sum::<f64>() - b[(i, i)].abs();
+            // Column-major: column i is contiguous, row i every N entries (nalgebra's
+            // row and column iterators cost several times these loops).
+            let entries = b.as_slice();
+            let diagonal = entries[i * N + i].abs();
+            let column: f64 = entries[i * N..(i + 1) * N]
+                .iter()
+                .map(|v| v.abs())
+                .sum::<f64>()
+                - diagonal;
+            let row: f64 = (0..N).map(|j| entries[j * N + i].abs()).sum::<f64>() - diagonal;
             if column <= 0.0 || row <= 0.0 || !(column + row).is_finite() {
                 continue;
             }
@@ -115,7 +123,8 @@ fn balance<const N: usize>(a: &SMatrix<f64, N, N>) -> (SMatrix<f64, N, N>, [f64;
 
 /// The largest column 1-norm of `a`.
 fn one_norm<const N: usize>(a: &SMatrix<f64, N, N>) -> f64 {
-    a.column_iter()
+    a.as_slice()
+        .chunks_exact(N)
         .map(|c| c.iter().map(|v| v.abs()).sum::<f64>())
         .fold(0.0, f64::max)
 }
@@ -170,7 +179,7 @@ where
             (u, v, squarings)
         }
     };
-    let mut e = (v - u).lu().solve(&(u * 2.0))?;
+    let mut e = solve(&(v - u), &(u * 2.0))?;
     for _ in 0..squarings {
         // e^{2X} − I = (e^X − I)² + 2·(e^X − I).
         e = mul(&e, &e) + e * 2.0;

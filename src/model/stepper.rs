@@ -861,8 +861,10 @@ impl Discretisation {
                     let (demand, velocity) = (r.fixed_rows::<2>(2), r.fixed_rows::<2>(4));
                     let mut s = SMatrix::<f64, 6, AUGMENTED>::zeros();
                     s.fixed_rows_mut::<2>(0).copy_from(&velocity);
-                    s.fixed_rows_mut::<2>(2).copy_from(&(demand + velocity * c[0]));
-                    s.fixed_rows_mut::<2>(4).copy_from(&(demand + velocity * c[1]));
+                    s.fixed_rows_mut::<2>(2)
+                        .copy_from(&(demand + velocity * c[0]));
+                    s.fixed_rows_mut::<2>(4)
+                        .copy_from(&(demand + velocity * c[1]));
                     s
                 });
                 switching_margins(bending.iter(), CHECK_GAP * sub)
