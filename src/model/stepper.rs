@@ -568,6 +568,7 @@ fn generator(
 /// digits the growing terms cost, 2 at worst); 60 terms at most, far more than 1 ms needs.
 /// With `bending`, also their second derivatives c·F²·e^{Fτ_i} = Σ c·F^n·τ_i^{n−2}/(n−2)!
 /// from the same products (else zeros).
+#[inline(always)]
 fn rows_at<const R: usize, const N: usize, const P: usize>(
     f: &SMatrix<f64, N, N>,
     c: SMatrix<f64, R, N>,
@@ -768,6 +769,12 @@ impl ExactStepper {
         let slot = self.next;
         self.next = (slot + 1) % SLOTS;
         self.built += 1;
+        #[cfg(target_arch = "x86_64")]
+        if self.fma {
+            // SAFETY: `fma` is true only where the running CPU reported AVX2 and FMA.
+            unsafe { self.slots[slot].build_avx(car, wk, law, key) };
+            return slot;
+        }
         self.slots[slot].build(car, wk, law, key);
         slot
     }
@@ -779,6 +786,22 @@ impl Discretisation {
     #[cold]
     #[inline(never)]
     fn build(&mut self, car: &HalfCar, wk: &WeightingFilter, law: LinearLaw, key: Key) {
+        self.fill(car, wk, law, key);
+    }
+
+    /// [`Discretisation::build`] compiled for AVX2 and FMA: the rows' series and the copies
+    /// into the fused columns run 4 entries at a time.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    #[cold]
+    #[inline(never)]
+    fn build_avx(&mut self, car: &HalfCar, wk: &WeightingFilter, law: LinearLaw, key: Key) {
+        self.fill(car, wk, law, key);
+    }
+
+    /// The body of [`Discretisation::build`].
+    #[inline(always)]
+    fn fill(&mut self, car: &HalfCar, wk: &WeightingFilter, law: LinearLaw, key: Key) {
         let d = self;
         let sub = key.0 / key.2 as f64;
         let (f, heave, weighted, check) = generator(car, wk, law);
