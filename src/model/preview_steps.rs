@@ -7,11 +7,14 @@
 //! own (it does not depend on the car), so the next step starts exact again.
 
 use super::{
-    DISTANCE, MAX_HALVINGS, N_STATES, Plant, SEGMENT_LOOKAHEAD, Span, exact_result, linear_law,
-    mech_and_wk, road_ahead_near, road_under,
+    COMFORT, DISTANCE, MAX_HALVINGS, N_STATES, Plant, SEGMENT_LOOKAHEAD, Span, exact_result,
+    linear_law, mech_and_wk, road_ahead_near, road_under,
 };
+use crate::model::comfort::WK_STATES;
+use crate::model::damper::DamperMode;
 use crate::model::preview_costate::{Costate, CostateEnds, LOOKAHEAD};
-use crate::model::stepper::{self, LinearLaw};
+use crate::model::stepper;
+use crate::model::stepper::all_zero;
 use nalgebra::SVector;
 
 /// Most breakpoint crossings (all lines together) one stretch collects: each may start a
@@ -58,6 +61,20 @@ impl Plant {
                 _ => ends.costate_at(self.controller.as_ref()?, &self.road, front),
             }
         };
+        if self.semi_active_at_rest(x, span) {
+            // v = 0 at both corners: the semi-active damper exerts no force whatever the
+            // preview demands (damper::semi_active), so on a level stretch without pitch
+            // moment the car stays exactly at rest, as RK4 would keep it; only g moves on.
+            let g = self.costate_through(x[DISTANCE], span.h, span.speed, g0, &ends, 0)?;
+            let mut next = *x;
+            next[DISTANCE] = x[DISTANCE] + span.speed * span.h;
+            self.costate = Some(Costate {
+                front: self.control.start_position + next[DISTANCE],
+                speed: span.speed,
+                g,
+            });
+            return Some(next);
+        }
         if let Some((next, g)) = self.preview_span(x, span, g0, &ends, 0) {
             self.costate = Some(Costate {
                 front: self.control.start_position + next[DISTANCE],
@@ -76,6 +93,28 @@ impl Plant {
             g,
         });
         None
+    }
+
+    /// Whether a semi-active car at `x` is at rest (mechanical and Wk states all 0) with a
+    /// level road under both wheels (height and slope 0, no slope change met) and no pitch
+    /// moment over `span`.
+    fn semi_active_at_rest(&mut self, x: &[f64; N_STATES], span: Span) -> bool {
+        if self.mode != DamperMode::SemiActive
+            || span.moment != [0.0; 2]
+            || !all_zero(&x[..8])
+            || !all_zero(&x[COMFORT..COMFORT + WK_STATES])
+        {
+            return false;
+        }
+        let front = self.control.start_position + x[DISTANCE];
+        let wheels = [front, front - self.car.params.wheelbase()];
+        let travel = span.speed * span.h;
+        let road = road_under(&self.road, &mut self.road_hints, wheels, span.speed);
+        all_zero(&road.height)
+            && all_zero(&road.rate)
+            && wheels
+                .iter()
+                .all(|&p| !self.crosses_breakpoint(p, p + travel))
     }
 
     /// The costate's jumps and window-end forces at `speed` (m/s), made once per speed.
@@ -200,9 +239,6 @@ impl Plant {
         } else {
             let (law, limit) = linear_law(self.mode, self.controller.as_ref(), &self.control)?;
             let (mech, wk) = mech_and_wk(x);
-            if matches!(law, LinearLaw::SemiActive(..)) {
-                return None;
-            }
             let pieces = &mut self.pieces;
             pieces[0] = stepper::Piece::default();
             let mut n = 1;

@@ -125,6 +125,12 @@ const TAYLOR_COSTATE: usize = BASE + 4;
 /// The generator rows a passive piece needs, and those of a piece with the costate.
 const TAYLOR_PASSIVE: usize = TAYLOR_DEMAND;
 const TAYLOR_ROWS: usize = TAYLOR_COSTATE + 8;
+/// The relative velocities' rows, after the costate: only a semi-active piece reads them.
+const TAYLOR_VELOCITY: usize = TAYLOR_ROWS;
+/// The generator rows a semi-active piece needs.
+const TAYLOR_SWITCHED: usize = TAYLOR_VELOCITY + 2;
+/// The generator's columns: F and its rows, as [`Fused`] holds a sub-interval's.
+type Generator = [[f64; TAYLOR_SWITCHED]; AUGMENTED];
 /// Most terms of a Taylor propagation; a piece whose series has not converged by then goes
 /// to RK4.
 const TAYLOR_TERMS: usize = 40;
@@ -143,19 +149,19 @@ pub const MAX_PIECES: usize = 48;
 /// The first `R` fused rows applied to the first `C` entries of `z`: Σ_j z_j·column_j, by
 /// 4-wide fused multiply-adds where the CPU has them (`fma`, see [`ExactStepper::fma`]).
 #[inline(always)]
-fn combine<const R: usize, const C: usize>(
-    columns: &Fused,
+fn combine<const R: usize, const C: usize, const L: usize>(
+    columns: &[[f64; L]; AUGMENTED],
     z: &[f64; AUGMENTED],
     fma: bool,
 ) -> [f64; R] {
-    const { assert!(R <= FUSED && C <= AUGMENTED) };
+    const { assert!(R <= L && C <= AUGMENTED) };
     #[cfg(target_arch = "x86_64")]
     if fma {
         // SAFETY: `fma` is true only where the running CPU reported AVX2 and FMA.
-        return unsafe { combine_fma::<R, C>(columns, z) };
+        return unsafe { combine_fma::<R, C, L>(columns, z) };
     }
     let _ = fma;
-    combine_portable::<R, C>(columns, z)
+    combine_portable::<R, C, L>(columns, z)
 }
 
 /// [`combine`] over the first [`BASE`] columns, or only the moving states' where no input is
@@ -170,9 +176,9 @@ fn combine_base<const R: usize>(
     fma: bool,
 ) -> [f64; R] {
     if !inputs {
-        combine::<R, ROAD_HEIGHT>(columns, z, fma)
+        combine::<R, ROAD_HEIGHT, FUSED>(columns, z, fma)
     } else {
-        combine::<R, BASE>(columns, z, fma)
+        combine::<R, BASE, FUSED>(columns, z, fma)
     }
 }
 
@@ -181,7 +187,10 @@ fn combine_base<const R: usize>(
 /// twice: the two paths agree to the last bit or two, far below the model's accuracy.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn combine_fma<const R: usize, const C: usize>(columns: &Fused, z: &[f64; AUGMENTED]) -> [f64; R] {
+fn combine_fma<const R: usize, const C: usize, const L: usize>(
+    columns: &[[f64; L]; AUGMENTED],
+    z: &[f64; AUGMENTED],
+) -> [f64; R] {
     let mut acc = [0.0; R];
     for (column, &zj) in columns[..C].iter().zip(z) {
         for (a, &cj) in acc.iter_mut().zip(column) {
@@ -193,14 +202,14 @@ fn combine_fma<const R: usize, const C: usize>(columns: &Fused, z: &[f64; AUGMEN
 
 /// [`combine`] on any CPU (x86-64's baseline SSE2: 2-wide mul and add).
 #[inline(always)]
-fn combine_portable<const R: usize, const C: usize>(
-    columns: &Fused,
+fn combine_portable<const R: usize, const C: usize, const L: usize>(
+    columns: &[[f64; L]; AUGMENTED],
     z: &[f64; AUGMENTED],
 ) -> [f64; R] {
     let mut acc = [0.0; R];
     for (column, &zj) in columns[..C].iter().zip(z) {
         if zj != 0.0 {
-            // R ≤ FUSED: the zip ends with acc.
+            // R ≤ L: the zip ends with acc.
             for (a, &cj) in acc.iter_mut().zip(column) {
                 *a += cj * zj;
             }
@@ -292,9 +301,10 @@ fn same_key(cached: Key, wanted: Key) -> bool {
 }
 
 /// Discretisations kept at once: the passive or self-tuning one and all 9 region pairs of the
-/// semi-active damper, so that a car switching between regions rebuilds none of them (each
-/// build is 7 matrix exponentials of 24×24, ≈ 600 exact steps' worth of work).
-const SLOTS: usize = 10;
+/// semi-active damper, so that a car switching between regions rebuilds none of them (a build
+/// costs ≈ 300 exact steps), and the pairs a car is in while its wheels and preview windows
+/// cross the paper bump's 1 mm segments, at that segments' length.
+const SLOTS: usize = 18;
 
 /// Which piece of the semi-active projection a corner is on (see [`super::damper::semi_active`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -372,7 +382,7 @@ struct Discretisation {
     sub: f64,
     /// F itself, then the rows giving z̈ and a_w, column by column: the Taylor series of a
     /// piece of road whose length has no cached e^{Fτ} ([`ExactStepper::taylor`]).
-    generator: Fused,
+    generator: Generator,
     /// Rows giving the checked signals ([`Checks`]) at a sub-interval's start.
     check: Checks,
     /// Bound on the bending of each switching function between two checked points, per unit
@@ -392,7 +402,7 @@ impl Default for Discretisation {
             key: None,
             fused: [[0.0; FUSED]; AUGMENTED],
             sub: 0.0,
-            generator: [[0.0; FUSED]; AUGMENTED],
+            generator: [[0.0; TAYLOR_SWITCHED]; AUGMENTED],
             check: Checks::zeros(),
             bend: SMatrix::zeros(),
             weights: [0.0; 5],
@@ -648,6 +658,16 @@ where
     exp_minus_identity(a).unwrap_or_else(|| a.exp() - SMatrix::<f64, N, N>::identity())
 }
 
+/// `rows`·`z`, the rows borrowed (a product with a cached slot's field by value moves its
+/// kilobytes into the product first).
+#[inline(always)]
+fn rows_times<const R: usize>(
+    rows: &SMatrix<f64, R, AUGMENTED>,
+    z: &[f64; AUGMENTED],
+) -> SVector<f64, R> {
+    rows * Augmented::from(*z)
+}
+
 /// The margins `bend`·|z| (see [`switching_margins`]), the bound's columns read in place.
 #[inline(always)]
 fn bending_margin(bend: &SMatrix<f64, 6, AUGMENTED>, z: &[f64; AUGMENTED]) -> [f64; 6] {
@@ -680,6 +700,117 @@ fn switching_margins<'a>(
         bend = bend.zip_map(rows, |a, b| a.max(b.abs()));
     }
     bend * (2.0 * gap * gap / 8.0)
+}
+
+/// Where a Taylor piece's signals are checked, as fractions θ of the piece: its start, the
+/// 5 Gauss nodes and its end.
+const CHECK_POINTS: [f64; 7] = [
+    0.0,
+    0.5 * (1.0 + GAUSS_NODES[0]),
+    0.5 * (1.0 + GAUSS_NODES[1]),
+    0.5 * (1.0 + GAUSS_NODES[2]),
+    0.5 * (1.0 + GAUSS_NODES[3]),
+    0.5 * (1.0 + GAUSS_NODES[4]),
+    1.0,
+];
+
+/// What a Taylor piece tells its checks: the demands d (N) and relative velocities v (m/s),
+/// [front, rear], at the [`CHECK_POINTS`], and bounds on |d''(θ)| and |v''(θ)| over the
+/// piece (θ ∈ [0, 1], the series' coefficients c_n give Σ n(n−1)|c_n|). Zeros where the
+/// piece's rows have no demands (passive) or no velocities (self-tuning).
+#[derive(Debug, Clone, Copy, Default)]
+struct Signals {
+    demand: [[f64; 2]; 7],
+    velocity: [[f64; 2]; 7],
+    bend_demand: [f64; 2],
+    bend_velocity: [f64; 2],
+}
+
+/// The checks of a semi-active step: the signs its switching functions v, d + c_min·v and
+/// d + c_max·v keep from the step's start (the region pair of the whole step), the dampings
+/// [c_min, c_max] (N·s/m) and the bound on |d| (N).
+#[derive(Debug, Clone, Copy)]
+struct Switching {
+    damping: [f64; 2],
+    signs: [f64; 6],
+    bound: f64,
+}
+
+impl Switching {
+    /// The checks of a step starting at demands `d` and relative velocities `v`.
+    fn new(damping: [f64; 2], d: &[f64], v: &[f64], bound: f64) -> Self {
+        let signs = Self::values(damping, d, v).map(f64::signum);
+        Self {
+            damping,
+            signs,
+            bound,
+        }
+    }
+
+    /// The switching functions [v1, v2, d1 + c_min·v1, d2 + c_min·v2, d1 + c_max·v1, d2 +
+    /// c_max·v2].
+    #[inline(always)]
+    fn values(c: [f64; 2], d: &[f64], v: &[f64]) -> [f64; 6] {
+        [
+            v[0],
+            v[1],
+            d[0] + c[0] * v[0],
+            d[1] + c[0] * v[1],
+            d[0] + c[1] * v[0],
+            d[1] + c[1] * v[1],
+        ]
+    }
+
+    /// Whether at a checked point the demands `d` stay within the bound and every switching
+    /// function keeps its sign, clear of 0 by `margin` (and |v| ≥ 1e-9 m/s, so the
+    /// projection's rule for tiny v cannot apply at the point; between points a dip below
+    /// 1e-9 m/s changes the force by under c_max·1e-9 N).
+    #[inline(always)]
+    fn clear(&self, d: &[f64], v: &[f64], margin: &[f64; 6]) -> bool {
+        let s = Self::values(self.damping, d, v);
+        d[..2].iter().all(|f| f.abs() <= self.bound)
+            && (0..6).all(|i| {
+                let x = s[i] * self.signs[i];
+                x > margin[i] && (i >= 2 || x >= 1e-9)
+            })
+    }
+
+    /// The margins of a Taylor piece from its bending bounds: a function with |s| > M at two
+    /// points Δθ apart keeps its sign between them if M ≥ max|s''|·Δθ²/8 ([`CHECK_GAP`]).
+    fn taylor_margin(&self, signals: &Signals) -> [f64; 6] {
+        let (bd, bv) = (signals.bend_demand, signals.bend_velocity);
+        let c = self.damping;
+        let gap = CHECK_GAP * CHECK_GAP / 8.0;
+        [
+            bv[0] * gap,
+            bv[1] * gap,
+            (bd[0] + c[0] * bv[0]) * gap,
+            (bd[1] + c[0] * bv[1]) * gap,
+            (bd[0] + c[1] * bv[0]) * gap,
+            (bd[1] + c[1] * bv[1]) * gap,
+        ]
+    }
+}
+
+/// The demands (N) and relative velocities (m/s) of the augmented state `z` under the
+/// preview LQR `k`, and the region pair they put the semi-active damper with dampings `c` in.
+fn semi_active_start(
+    car: &HalfCar,
+    k: &Controller,
+    c: [f64; 2],
+    z: &[f64; AUGMENTED],
+) -> ([f64; 2], [f64; 2], [Region; 2]) {
+    let mech = MechState::from_fn(|i, _| z[i]);
+    let road = RoadInput {
+        height: [z[ROAD_HEIGHT], z[ROAD_HEIGHT + 1]],
+        rate: [z[ROAD_RATE], z[ROAD_RATE + 1]],
+    };
+    let g = SVector::<f64, 8>::from_fn(|i, _| z[COSTATE + i]);
+    let feedforward = Forces::new(z[FEEDFORWARD], z[FEEDFORWARD + 1]);
+    let demand = feedforward + k.costate_force * g - k.gain * car.relative_state(&mech, &road);
+    let v = relative_velocity(car, &z[..8]);
+    let regions = [0, 1].map(|i| region(demand[i], v[i], c[0], c[1]));
+    (demand.into(), v, regions)
 }
 
 impl Default for ExactStepper {
@@ -826,6 +957,8 @@ impl Discretisation {
             for i in 0..8 {
                 column[TAYLOR_COSTATE + i] = f[(COSTATE + i, j)];
             }
+            column[TAYLOR_VELOCITY] = check[(2, j)];
+            column[TAYLOR_VELOCITY + 1] = check[(3, j)];
         }
         d.check = check;
         // Only rows of e^{Fτ} are needed, c·e^{Fτ}, at the sub-interval's start, its five
@@ -947,6 +1080,7 @@ impl ExactStepper {
                 weighted_dose: 0.0,
             });
         }
+        let bound = FORCE_MARGIN * force_limit;
         // The demands (N) and relative velocities (m/s) at the start (semi-active only).
         let mut start = ([0.0; 2], [0.0; 2]);
         let law = match law {
@@ -955,12 +1089,8 @@ impl ExactStepper {
                 if !(0.0 <= c[0] && c[0] < c[1]) {
                     return None;
                 }
-                let xr = car.relative_state(&MechState::from(*mech), road);
-                let g = SVector::<f64, 8>::from(*costate);
-                let demand = Forces::from(feedforward) + k.costate_force * g - k.gain * xr;
-                let v = relative_velocity(car, mech);
-                let regions = [0, 1].map(|i| region(demand[i], v[i], c[0], c[1]));
-                start = (demand.into(), v);
+                let (demand, v, regions) = semi_active_start(car, &k, c, &z);
+                start = (demand, v);
                 LinearLaw::SemiActive(k, c, regions)
             }
             other => other,
@@ -968,7 +1098,6 @@ impl ExactStepper {
         let slot = self.prepare(car, wk, law, h, speed);
         let d = &self.slots[slot];
         let parts = d.key.map_or(1, |k| k.2);
-        let bound = FORCE_MARGIN * force_limit;
         let within = |u: &[f64]| u.iter().all(|f| f.abs() <= bound);
         let mut sums = [0.0; 3];
         let carried = !all_zero(costate);
@@ -982,7 +1111,7 @@ impl ExactStepper {
                 for _ in 0..parts {
                     // The demands at the nodes and at the end; the end is the next start.
                     if carried {
-                        let acc = combine::<WITH_COSTATE, AUGMENTED>(&d.fused, &z, self.fma);
+                        let acc = combine::<WITH_COSTATE, AUGMENTED, FUSED>(&d.fused, &z, self.fma);
                         if !within(&acc[DEMAND_AT..CHECKED]) {
                             return None;
                         }
@@ -997,53 +1126,10 @@ impl ExactStepper {
                 }
             }
             LinearLaw::SemiActive(_, c, _) => {
-                // Signs the switching functions (v, d + c_min·v, d + c_max·v) keep over the
-                // step, every one clear of 0 by the bending margin at every checked point
-                // (and |v| ≥ 1e-9 m/s, so the projection's rule for tiny v cannot apply at
-                // the points; between them a dip below 1e-9 m/s changes the force by under
-                // c_max·1e-9 N). The fused rows give d and v at the nodes and the end.
-                let switching = |d: &[f64], v: &[f64]| {
-                    [
-                        v[0],
-                        v[1],
-                        d[0] + c[0] * v[0],
-                        d[1] + c[0] * v[1],
-                        d[0] + c[1] * v[0],
-                        d[1] + c[1] * v[1],
-                    ]
-                };
-                let signs = switching(&start.0, &start.1).map(f64::signum);
-                let clear = |d: &[f64], v: &[f64], margin: &[f64; 6]| {
-                    let s = switching(d, v);
-                    within(d)
-                        && (0..6).all(|i| {
-                            let x = s[i] * signs[i];
-                            x > margin[i] && (i >= 2 || x >= 1e-9)
-                        })
-                };
-                let (mut demand, mut velocity) = start;
-                for _ in 0..parts {
-                    let margin = bending_margin(&d.bend, &z);
-                    if !clear(&demand, &velocity, &margin) {
-                        return None;
-                    }
-                    let acc = if carried {
-                        combine::<FUSED, AUGMENTED>(&d.fused, &z, self.fma)
-                    } else {
-                        // The costate's rows are 0 on these columns: they add nothing.
-                        combine_base::<FUSED>(&d.fused, &z, inputs, self.fma)
-                    };
-                    for i in 0..6 {
-                        let at = 2 * i;
-                        let (d, v) = (&acc[DEMAND_AT + at..], &acc[VELOCITY_AT + at..]);
-                        if !clear(&d[..2], &v[..2], &margin) {
-                            return None;
-                        }
-                    }
-                    d.advance(&acc, &mut z, &mut sums);
-                    demand = [acc[DEMAND_AT + 10], acc[DEMAND_AT + 11]];
-                    velocity = [acc[VELOCITY_AT + 10], acc[VELOCITY_AT + 11]];
-                }
+                let switching = Switching::new(c, &start.0, &start.1, bound);
+                d.propagate_switching(
+                    parts, &mut z, &mut sums, start, &switching, inputs, self.fma,
+                )?;
             }
         }
         if carried {
@@ -1080,12 +1166,11 @@ impl ExactStepper {
         costate: &mut [f64; 8],
         force_limit: f64,
     ) -> Option<ExactStep> {
-        let checked = match law {
-            LinearLaw::Passive => false,
-            LinearLaw::Feedback(_) => true,
-            LinearLaw::SemiActive(..) => return None,
-        };
+        let checked = !matches!(law, LinearLaw::Passive);
         let bound = FORCE_MARGIN * force_limit;
+        // Semi-active: the region pair at the step's start is the law of every piece.
+        let mut law = law;
+        let mut switching = None;
         let within = |u: &[f64]| u.iter().all(|f| f.abs() <= bound);
         let mut z = [0.0; AUGMENTED];
         z[..8].copy_from_slice(mech);
@@ -1107,6 +1192,14 @@ impl ExactStepper {
             z[MOMENT] = moment[0] + moment[1] * piece.start;
             z[MOMENT_RATE] = moment[1];
             z[FEEDFORWARD..COSTATE].copy_from_slice(&piece.feedforward);
+            if let (LinearLaw::SemiActive(k, c, _), None) = (law, switching) {
+                if !(0.0 <= c[0] && c[0] < c[1]) {
+                    return None;
+                }
+                let (demand, v, regions) = semi_active_start(car, &k, c, &z);
+                switching = Some(Switching::new(c, &demand, &v, bound));
+                law = LinearLaw::SemiActive(k, c, regions);
+            }
             // Both ends on breakpoints: a whole segment, whose length recurs.
             let between = k > 0 && k + 1 < pieces.len();
             let key = key(law, length, speed);
@@ -1133,38 +1226,59 @@ impl ExactStepper {
                     None
                 }
             };
-            match slot {
-                Some(slot) if checked => {
+            match (slot, switching) {
+                (Some(slot), Some(switching)) => {
+                    let d = &self.slots[slot];
+                    let s = rows_times(&d.check, &z);
+                    let start = ([s[0], s[1]], [s[2], s[3]]);
+                    let inputs = !all_zero(&z[ROAD_HEIGHT..BASE]);
+                    d.propagate_switching(
+                        key.2, &mut z, &mut sums, start, &switching, inputs, self.fma,
+                    )?;
+                }
+                (Some(slot), None) if checked => {
                     let d = &self.slots[slot];
                     let start = d.check.fixed_rows::<2>(0) * Augmented::from(z);
                     if !within(start.as_slice()) {
                         return None;
                     }
                     for _ in 0..key.2 {
-                        let acc = combine::<WITH_COSTATE, AUGMENTED>(&d.fused, &z, self.fma);
+                        let acc = combine::<WITH_COSTATE, AUGMENTED, FUSED>(&d.fused, &z, self.fma);
                         if !within(&acc[DEMAND_AT..CHECKED]) {
                             return None;
                         }
                         d.advance(&acc, &mut z, &mut sums);
                     }
                 }
-                Some(slot) => {
+                (Some(slot), None) => {
                     let inputs = !all_zero(&z[ROAD_HEIGHT..BASE]);
                     self.slots[slot].propagate(key.2, &mut z, &mut sums, inputs, self.fma)
                 }
-                None => {
+                (None, _) => {
                     // Any slot of this law at this speed holds F (it does not depend on h).
                     let slot = self.prepare(car, wk, law, h, speed);
                     let parts = super::solver::substeps(length, TAYLOR_LONGEST);
                     for _ in 0..parts {
                         let piece = length / parts as f64;
-                        let demands = if checked {
-                            self.taylor::<TAYLOR_ROWS, AUGMENTED>(slot, piece, &mut z, &mut sums)?
+                        if let Some(switching) = &switching {
+                            let signals = self.taylor::<TAYLOR_SWITCHED, AUGMENTED>(
+                                slot, piece, &mut z, &mut sums,
+                            )?;
+                            let margin = switching.taylor_margin(&signals);
+                            let clear = (0..7).all(|p| {
+                                switching.clear(&signals.demand[p], &signals.velocity[p], &margin)
+                            });
+                            if !clear {
+                                return None;
+                            }
+                        } else if checked {
+                            let signals = self
+                                .taylor::<TAYLOR_ROWS, AUGMENTED>(slot, piece, &mut z, &mut sums)?;
+                            if !signals.demand.iter().all(|d| within(d)) {
+                                return None;
+                            }
                         } else {
-                            self.taylor::<TAYLOR_PASSIVE, BASE>(slot, piece, &mut z, &mut sums)?
-                        };
-                        if checked && !within(&demands) {
-                            return None;
+                            self.taylor::<TAYLOR_PASSIVE, BASE>(slot, piece, &mut z, &mut sums)?;
                         }
                     }
                 }
@@ -1187,7 +1301,7 @@ impl ExactStepper {
         length: f64,
         z: &mut [f64; AUGMENTED],
         sums: &mut [f64; 3],
-    ) -> Option<[f64; 14]> {
+    ) -> Option<Signals> {
         #[cfg(target_arch = "x86_64")]
         if self.fma {
             // SAFETY: `fma` is true only where the running CPU reported AVX2 and FMA.
@@ -1206,7 +1320,7 @@ impl ExactStepper {
         length: f64,
         z: &mut [f64; AUGMENTED],
         sums: &mut [f64; 3],
-    ) -> Option<[f64; 14]> {
+    ) -> Option<Signals> {
         self.taylor_series::<R, C>(slot, length, z, sums)
     }
 
@@ -1218,7 +1332,7 @@ impl ExactStepper {
         length: f64,
         z: &mut [f64; AUGMENTED],
         sums: &mut [f64; 3],
-    ) -> Option<[f64; 14]> {
+    ) -> Option<Signals> {
         let g = &self.slots[slot].generator;
         let mut term = *z;
         let mut largest = term.map(f64::abs);
@@ -1228,21 +1342,27 @@ impl ExactStepper {
         let mut heave = [0.0; TAYLOR_TERMS];
         let mut weighted = [0.0; TAYLOR_TERMS];
         let mut demand = [[0.0; TAYLOR_TERMS]; 2];
+        let mut velocity = [[0.0; TAYLOR_TERMS]; 2];
         let with_costate = R > TAYLOR_COSTATE;
+        let switched = R > TAYLOR_VELOCITY;
         let mut used = 0;
         for n in 0..TAYLOR_TERMS {
             // From the third term on the inputs' part of a term is 0 (they are affine in
             // time): a passive series skips their columns.
             let acc = if n >= 2 && C == BASE {
-                combine::<R, ROAD_HEIGHT>(g, &term, self.fma)
+                combine::<R, ROAD_HEIGHT, TAYLOR_SWITCHED>(g, &term, self.fma)
             } else {
-                combine::<R, C>(g, &term, self.fma)
+                combine::<R, C, TAYLOR_SWITCHED>(g, &term, self.fma)
             };
             heave[n] = acc[TAYLOR_HEAVE];
             weighted[n] = acc[TAYLOR_WEIGHTED];
             if let Some(d) = acc.get(TAYLOR_DEMAND..TAYLOR_DEMAND + 2) {
                 demand[0][n] = d[0];
                 demand[1][n] = d[1];
+            }
+            if let Some(v) = acc.get(TAYLOR_VELOCITY..TAYLOR_VELOCITY + 2) {
+                velocity[0][n] = v[0];
+                velocity[1][n] = v[1];
             }
             used = n + 1;
             let scale = length / (n + 1) as f64;
@@ -1279,8 +1399,8 @@ impl ExactStepper {
             *zi += dz;
         }
         let at = |c: &[f64], theta: f64| c[..used].iter().rev().fold(0.0, |p, &x| p * theta + x);
-        let mut demands = [0.0; 14];
-        for (k, (x, w)) in GAUSS_NODES.iter().zip(GAUSS_WEIGHTS).enumerate() {
+        let mut signals = Signals::default();
+        for (x, w) in GAUSS_NODES.iter().zip(GAUSS_WEIGHTS) {
             let theta = 0.5 * (1.0 + x);
             let zdd = at(&heave, theta);
             let aw = at(&weighted, theta);
@@ -1289,18 +1409,29 @@ impl ExactStepper {
             sums[0] += weight * zdd * zdd;
             sums[1] += weight * aw2;
             sums[2] += weight * aw2 * aw2;
-            if with_costate {
-                demands[2 * k] = at(&demand[0], theta);
-                demands[2 * k + 1] = at(&demand[1], theta);
-            }
         }
         if with_costate {
-            demands[10] = demand[0][0];
-            demands[11] = demand[1][0];
-            demands[12] = at(&demand[0], 1.0);
-            demands[13] = at(&demand[1], 1.0);
+            let bend = |c: &[f64]| {
+                c[..used]
+                    .iter()
+                    .enumerate()
+                    .map(|(n, x)| (n * n.saturating_sub(1)) as f64 * x.abs())
+                    .sum::<f64>()
+            };
+            for (p, theta) in CHECK_POINTS.iter().enumerate() {
+                for i in 0..2 {
+                    signals.demand[p][i] = at(&demand[i], *theta);
+                    if switched {
+                        signals.velocity[p][i] = at(&velocity[i], *theta);
+                    }
+                }
+            }
+            for i in 0..2 {
+                signals.bend_demand[i] = bend(&demand[i]);
+                signals.bend_velocity[i] = bend(&velocity[i]);
+            }
         }
-        Some(demands)
+        Some(signals)
     }
 }
 
@@ -1320,6 +1451,50 @@ impl Discretisation {
             let acc = combine_base::<UNCHECKED>(&self.fused, z, inputs, fma);
             self.advance(&acc, z, sums);
         }
+    }
+
+    /// Moves `z` over `parts` sub-intervals under the semi-active law whose checks
+    /// `switching` holds, from the demands and relative velocities `start` at z: the switching
+    /// functions must keep their signs, clear of 0 by the bending margin, at every checked
+    /// point (the start, the nodes and the end of each sub-interval: the fused rows give d and
+    /// v there). None (z then half-way) where a check fails.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn propagate_switching(
+        &self,
+        parts: usize,
+        z: &mut [f64; AUGMENTED],
+        sums: &mut [f64; 3],
+        start: ([f64; 2], [f64; 2]),
+        switching: &Switching,
+        inputs: bool,
+        fma: bool,
+    ) -> Option<()> {
+        let carried = !all_zero(&z[COSTATE..]);
+        let (mut demand, mut velocity) = start;
+        for _ in 0..parts {
+            let margin = bending_margin(&self.bend, z);
+            if !switching.clear(&demand, &velocity, &margin) {
+                return None;
+            }
+            let acc = if carried {
+                combine::<FUSED, AUGMENTED, FUSED>(&self.fused, z, fma)
+            } else {
+                // The costate's rows are 0 on these columns: they add nothing.
+                combine_base::<FUSED>(&self.fused, z, inputs, fma)
+            };
+            for i in 0..6 {
+                let at = 2 * i;
+                let (d, v) = (&acc[DEMAND_AT + at..], &acc[VELOCITY_AT + at..]);
+                if !switching.clear(&d[..2], &v[..2], &margin) {
+                    return None;
+                }
+            }
+            self.advance(&acc, z, sums);
+            demand = [acc[DEMAND_AT + 10], acc[DEMAND_AT + 11]];
+            velocity = [acc[VELOCITY_AT + 10], acc[VELOCITY_AT + 11]];
+        }
+        Some(())
     }
 
     /// Moves `z` over one sub-interval from the fused rows `acc` applied to it, and adds the
