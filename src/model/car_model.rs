@@ -1067,6 +1067,11 @@ impl HalfCarModel {
         self.plant.exact.taken()
     }
 
+    /// Semi-active switches located inside exact steps so far (a statistic for tests).
+    pub fn switches_located(&self) -> u64 {
+        self.plant.exact.located()
+    }
+
     /// Exact discretisations built so far (a statistic for tests and tools).
     pub fn discretisations_built(&self) -> u64 {
         self.plant.exact.built()

@@ -423,6 +423,8 @@ pub struct ExactStepper {
     taken: u64,
     /// Discretisations built so far (each costs several matrix exponentials).
     built: u64,
+    /// Semi-active switches located inside exact steps so far.
+    located: u64,
     /// Whether the CPU has AVX2 and FMA, asked once per instance (see [`combine_fma`]).
     fma: bool,
     /// The slot the last prepared step used.
@@ -433,6 +435,8 @@ pub struct ExactStepper {
     wanted: f64,
     /// The slot the last piece between two breakpoints found: tried first for the next one.
     last_piece: usize,
+    /// The series of a stretch whose semi-active law switches ([`ExactStepper::across_switches`]).
+    series: Box<Series>,
 }
 
 /// One piece of an exact step between road breakpoints: where it starts (s after the step's
@@ -714,16 +718,151 @@ const CHECK_POINTS: [f64; 7] = [
     1.0,
 ];
 
-/// What a Taylor piece tells its checks: the demands d (N) and relative velocities v (m/s),
-/// [front, rear], at the [`CHECK_POINTS`], and bounds on |d''(θ)| and |v''(θ)| over the
-/// piece (θ ∈ [0, 1], the series' coefficients c_n give Σ n(n−1)|c_n|). Zeros where the
-/// piece's rows have no demands (passive) or no velocities (self-tuning).
-#[derive(Debug, Clone, Copy, Default)]
-struct Signals {
-    demand: [[f64; 2]; 7],
-    velocity: [[f64; 2]; 7],
-    bend_demand: [f64; 2],
-    bend_velocity: [f64; 2],
+/// Most switches of the semi-active law one step locates ([`ExactStepper::across_switches`]);
+/// a step with more takes the RK4 substeps.
+const MAX_SWITCHES: usize = 4;
+
+/// Longest interval a stretch's switching functions are sampled on before a switch is
+/// bracketed, s (a 1 ms stretch: 8 intervals; a 90 µs piece of the bump: 1).
+const SAMPLE_SPACING: f64 = 125e-6;
+
+/// The Taylor series of one stretch kept term by term: z(θ) = Σ terms[n]·θ^n for θ ∈ [0, 1]
+/// (θ = t / length), and the coefficients of z̈, a_w, the demands and the relative
+/// velocities in θ.
+#[derive(Debug, Clone)]
+struct Series {
+    terms: [[f64; AUGMENTED]; TAYLOR_TERMS + 1],
+    /// Terms of the state kept (the last one negligible).
+    states: usize,
+    /// Coefficients of the signals kept.
+    used: usize,
+    heave: [f64; TAYLOR_TERMS],
+    weighted: [f64; TAYLOR_TERMS],
+    /// [d1, d2, v1, v2].
+    signals: [[f64; TAYLOR_TERMS]; 4],
+}
+
+impl Series {
+    /// The state at θ.
+    fn state_at(&self, theta: f64) -> [f64; AUGMENTED] {
+        let mut z = self.terms[self.states - 1];
+        for term in self.terms[..self.states - 1].iter().rev() {
+            for (zi, ti) in z.iter_mut().zip(term) {
+                *zi = *zi * theta + ti;
+            }
+        }
+        z
+    }
+
+    /// ∫z̈², ∫a_w², ∫a_w⁴ over [0, θ·length] by 5-point Gauss–Legendre (the signals are
+    /// polynomials there, of degree below the series' length: smooth).
+    fn comfort(&self, theta: f64, length: f64) -> [f64; 3] {
+        let mut sums = [0.0; 3];
+        for (x, w) in GAUSS_NODES.iter().zip(GAUSS_WEIGHTS) {
+            let at = 0.5 * theta * (1.0 + x);
+            let zdd = horner(&self.heave[..self.used], at);
+            let aw = horner(&self.weighted[..self.used], at);
+            let weight = 0.5 * theta * length * w;
+            sums[0] += weight * zdd * zdd;
+            sums[1] += weight * aw * aw;
+            sums[2] += weight * aw * aw * aw * aw;
+        }
+        sums
+    }
+
+    /// The coefficients of the six switching functions ([`Switching::values`]).
+    fn switching(&self, c: [f64; 2]) -> [[f64; TAYLOR_TERMS]; 6] {
+        let [d1, d2, v1, v2] = &self.signals;
+        let mut s = [[0.0; TAYLOR_TERMS]; 6];
+        for n in 0..self.used {
+            s[0][n] = v1[n];
+            s[1][n] = v2[n];
+            s[2][n] = d1[n] + c[0] * v1[n];
+            s[3][n] = d2[n] + c[0] * v2[n];
+            s[4][n] = d1[n] + c[1] * v1[n];
+            s[5][n] = d2[n] + c[1] * v2[n];
+        }
+        s
+    }
+}
+
+impl Series {
+    /// A buffer for a series (allocated with the instance: 11 kB).
+    fn buffer() -> Box<Self> {
+        Box::new(Self {
+            terms: [[0.0; AUGMENTED]; TAYLOR_TERMS + 1],
+            states: 0,
+            used: 0,
+            heave: [0.0; TAYLOR_TERMS],
+            weighted: [0.0; TAYLOR_TERMS],
+            signals: [[0.0; TAYLOR_TERMS]; 4],
+        })
+    }
+}
+
+/// The Taylor series of `length` s from `z` under the generator `g`, kept term by term in
+/// `out` until a term is below [`TAYLOR_TOLERANCE`] of every state's largest; None when that
+/// takes more than [`TAYLOR_TERMS`]. Columns that are 0 in every term are skipped: the
+/// costate's when none is carried, the inputs' from the third term on (they are affine).
+fn fill_series(
+    g: &Generator,
+    fma: bool,
+    length: f64,
+    z: &[f64; AUGMENTED],
+    out: &mut Series,
+) -> Option<()> {
+    let carried = !all_zero(&z[COSTATE..]);
+    let inputs = !all_zero(&z[ROAD_HEIGHT..BASE]);
+    out.terms[0] = *z;
+    let mut largest = z.map(f64::abs);
+    for n in 0..TAYLOR_TERMS {
+        let term = &out.terms[n];
+        let acc: [f64; TAYLOR_SWITCHED] = if carried {
+            combine::<TAYLOR_SWITCHED, AUGMENTED, TAYLOR_SWITCHED>(g, term, fma)
+        } else if inputs && n < 2 {
+            combine::<TAYLOR_SWITCHED, BASE, TAYLOR_SWITCHED>(g, term, fma)
+        } else {
+            combine::<TAYLOR_SWITCHED, ROAD_HEIGHT, TAYLOR_SWITCHED>(g, term, fma)
+        };
+        out.heave[n] = acc[TAYLOR_HEAVE];
+        out.weighted[n] = acc[TAYLOR_WEIGHTED];
+        out.signals[0][n] = acc[TAYLOR_DEMAND];
+        out.signals[1][n] = acc[TAYLOR_DEMAND + 1];
+        out.signals[2][n] = acc[TAYLOR_VELOCITY];
+        out.signals[3][n] = acc[TAYLOR_VELOCITY + 1];
+        let scale = length / (n + 1) as f64;
+        let mut going = false;
+        let next = &mut out.terms[n + 1];
+        // Runs of fixed length without a branch per state, so that they vectorise.
+        let mut add = |states: std::ops::Range<usize>, rows: std::ops::Range<usize>| {
+            for (i, &rate) in states.zip(&acc[rows]) {
+                let t = rate * scale;
+                next[i] = t;
+                largest[i] = largest[i].max(t.abs());
+                going |= t.abs() > TAYLOR_TOLERANCE * largest[i];
+            }
+        };
+        add(0..BASE, 0..BASE);
+        if carried {
+            add(COSTATE..AUGMENTED, TAYLOR_COSTATE..TAYLOR_COSTATE + 8);
+        } else {
+            next[COSTATE..].fill(0.0);
+        }
+        if !going {
+            out.used = n + 1;
+            out.states = n + 2;
+            return Some(());
+        }
+    }
+    None
+}
+
+/// Where the switching functions of a stretch first change sign.
+enum Crossing {
+    /// Nowhere in the stretch: its law holds to its end.
+    None,
+    /// Function `index` changes sign just before θ (s at θ has the new sign).
+    At { theta: f64, index: usize },
 }
 
 /// The checks of a semi-active step: the signs its switching functions v, d + c_min·v and
@@ -774,22 +913,35 @@ impl Switching {
                 x > margin[i] && (i >= 2 || x >= 1e-9)
             })
     }
+}
 
-    /// The margins of a Taylor piece from its bending bounds: a function with |s| > M at two
-    /// points Δθ apart keeps its sign between them if M ≥ max|s''|·Δθ²/8 ([`CHECK_GAP`]).
-    fn taylor_margin(&self, signals: &Signals) -> [f64; 6] {
-        let (bd, bv) = (signals.bend_demand, signals.bend_velocity);
-        let c = self.damping;
-        let gap = CHECK_GAP * CHECK_GAP / 8.0;
-        [
-            bv[0] * gap,
-            bv[1] * gap,
-            (bd[0] + c[0] * bv[0]) * gap,
-            (bd[1] + c[0] * bv[1]) * gap,
-            (bd[0] + c[1] * bv[0]) * gap,
-            (bd[1] + c[1] * bv[1]) * gap,
-        ]
-    }
+/// Σ c_n·θ^n.
+#[inline(always)]
+fn horner(c: &[f64], theta: f64) -> f64 {
+    c.iter().rev().fold(0.0, |p, &x| p * theta + x)
+}
+
+/// Σ n(n−1)·|c_n|: a bound on |p''(θ)| over θ ∈ [0, 1] of the polynomial p = Σ c_n·θ^n.
+fn bending_bound(c: &[f64]) -> f64 {
+    c.iter()
+        .enumerate()
+        .map(|(n, x)| (n * n.saturating_sub(1)) as f64 * x.abs())
+        .sum()
+}
+
+/// The region pair of the semi-active damper from the signs of its switching functions
+/// ([`Switching::values`]): −d/v < c_min where d + c_min·v has the sign of v, −d/v > c_max
+/// where d + c_max·v has the other (as [`region`] decides it for |v| ≥ 1e-9 m/s).
+fn regions_of(signs: &[f64; 6]) -> [Region; 2] {
+    [0, 1].map(|i| {
+        if signs[2 + i] * signs[i] > 0.0 {
+            Region::Softest
+        } else if signs[4 + i] * signs[i] < 0.0 {
+            Region::Hardest
+        } else {
+            Region::Demand
+        }
+    })
 }
 
 /// The demands (N) and relative velocities (m/s) of the augmented state `z` under the
@@ -813,6 +965,85 @@ fn semi_active_start(
     (demand.into(), v, regions)
 }
 
+/// Adds comfort increments.
+fn add_sums(sums: &mut [f64; 3], more: [f64; 3]) {
+    for (s, m) in sums.iter_mut().zip(more) {
+        *s += m;
+    }
+}
+
+/// Where the switching functions of `series` under `switching` first change sign over the
+/// stretch, or None where that cannot be decided: a demand beyond the bound at a sample, or a
+/// function within its margin of 0 at one (the margin M = B·Δθ²/8 of its bending bound B over
+/// the samples' spacing Δθ: a function beyond M at two neighbouring samples with one sign
+/// keeps it between them). The function `fresh` has just changed sign at θ = 0: it is held to
+/// leave 0 with its new sign at a rate its bending cannot undo before the first sample.
+fn first_crossing(
+    series: &Series,
+    switching: &Switching,
+    fresh: Option<usize>,
+    samples: usize,
+) -> Option<Crossing> {
+    let s = series.switching(switching.damping);
+    let used = series.used;
+    let spacing = 1.0 / samples as f64;
+    let mut margin = [0.0; 6];
+    for (m, c) in margin.iter_mut().zip(&s) {
+        *m = bending_bound(&c[..used]) * spacing * spacing / 8.0;
+    }
+    let clear = |k: usize, value: f64| {
+        let x = value * switching.signs[k];
+        x > margin[k] && (k >= 2 || x >= 1e-9)
+    };
+    for (k, c) in s.iter().enumerate() {
+        if Some(k) == fresh {
+            // s(θ)·sign ≥ s(0)·sign + θ·(s'(0)·sign − B·θ/2) with s(0) ≈ 0: positive on the
+            // first interval if s'(0)·sign > B·Δθ (twice what the bending can take away).
+            let slope = c[1] * switching.signs[k];
+            if slope.is_nan() || slope <= bending_bound(&c[..used]) * spacing {
+                return None;
+            }
+        } else if !clear(k, c[0]) {
+            return None;
+        }
+    }
+    let demand = |theta: f64| [0, 1].map(|i| horner(&series.signals[i][..used], theta));
+    for j in 1..=samples {
+        let (a, b) = ((j - 1) as f64 * spacing, j as f64 * spacing);
+        if demand(b).iter().any(|d| d.abs() > switching.bound) {
+            return None;
+        }
+        let mut first: Option<(f64, usize)> = None;
+        for (k, c) in s.iter().enumerate() {
+            let value = horner(&c[..used], b);
+            if value * switching.signs[k] < 0.0 {
+                // Bisection between a (old sign, certified) and b (new sign).
+                let (mut lo, mut hi) = (a, b);
+                for _ in 0..64 {
+                    let mid = 0.5 * (lo + hi);
+                    if mid <= lo || mid >= hi {
+                        break;
+                    }
+                    if horner(&c[..used], mid) * switching.signs[k] < 0.0 {
+                        hi = mid;
+                    } else {
+                        lo = mid;
+                    }
+                }
+                if first.is_none_or(|(t, _)| hi < t) {
+                    first = Some((hi, k));
+                }
+            } else if !clear(k, value) {
+                return None;
+            }
+        }
+        if let Some((theta, index)) = first {
+            return Some(Crossing::At { theta, index });
+        }
+    }
+    Some(Crossing::None)
+}
+
 impl Default for ExactStepper {
     fn default() -> Self {
         Self {
@@ -820,10 +1051,12 @@ impl Default for ExactStepper {
             next: 0,
             taken: 0,
             built: 0,
+            located: 0,
             fma: has_fma(),
             last: 0,
             wanted: f64::NAN,
             last_piece: 0,
+            series: Series::buffer(),
         }
     }
 }
@@ -869,6 +1102,11 @@ impl ExactStepper {
     /// Discretisations built since the instance was created.
     pub fn built(&self) -> u64 {
         self.built
+    }
+
+    /// Semi-active switches located inside exact steps since the instance was created.
+    pub fn located(&self) -> u64 {
+        self.located
     }
 
     /// Forgets the cached discretisations (the car changed).
@@ -1125,11 +1363,35 @@ impl ExactStepper {
                     }
                 }
             }
-            LinearLaw::SemiActive(_, c, _) => {
-                let switching = Switching::new(c, &start.0, &start.1, bound);
-                d.propagate_switching(
-                    parts, &mut z, &mut sums, start, &switching, inputs, self.fma,
-                )?;
+            LinearLaw::SemiActive(k, c, _) => {
+                let mut checks = Switching::new(c, &start.0, &start.1, bound);
+                let (mut slot, mut start) = (slot, start);
+                for part in 0..parts {
+                    let d = &self.slots[slot];
+                    if part > 0 {
+                        let s = rows_times(&d.check, &z);
+                        start = ([s[0], s[1]], [s[2], s[3]]);
+                    }
+                    let (z0, sums0) = (z, sums);
+                    let exact = d.propagate_switching(
+                        1, &mut z, &mut sums, start, &checks, inputs, self.fma,
+                    );
+                    if exact.is_none() {
+                        // The law switches inside this sub-interval (or a check was too
+                        // close to call): locate the switches, then go on under the new pair.
+                        let sub = d.sub;
+                        (z, sums) = (z0, sums0);
+                        let (end, more, next) =
+                            self.across_switches(car, wk, k, checks, h, sub, speed, &z)?;
+                        z = end;
+                        add_sums(&mut sums, more);
+                        if next.signs != checks.signs && part + 1 < parts {
+                            let law = LinearLaw::SemiActive(k, c, regions_of(&next.signs));
+                            slot = self.prepare(car, wk, law, h, speed);
+                        }
+                        checks = next;
+                    }
+                }
             }
         }
         if carried {
@@ -1227,14 +1489,36 @@ impl ExactStepper {
                 }
             };
             match (slot, switching) {
-                (Some(slot), Some(switching)) => {
-                    let d = &self.slots[slot];
-                    let s = rows_times(&d.check, &z);
-                    let start = ([s[0], s[1]], [s[2], s[3]]);
-                    let inputs = !all_zero(&z[ROAD_HEIGHT..BASE]);
-                    d.propagate_switching(
-                        key.2, &mut z, &mut sums, start, &switching, inputs, self.fma,
-                    )?;
+                (slot, Some(checks)) => {
+                    let LinearLaw::SemiActive(k, c, _) = law else {
+                        unreachable!("semi-active checks without the semi-active law")
+                    };
+                    let (z0, sums0) = (z, sums);
+                    let cached = slot.and_then(|slot| {
+                        let d = &self.slots[slot];
+                        let s = rows_times(&d.check, &z);
+                        let start = ([s[0], s[1]], [s[2], s[3]]);
+                        let inputs = !all_zero(&z[ROAD_HEIGHT..BASE]);
+                        d.propagate_switching(
+                            key.2, &mut z, &mut sums, start, &checks, inputs, self.fma,
+                        )
+                    });
+                    if cached.is_none() {
+                        // No cached piece, or its law switches inside: by Taylor series,
+                        // switching the region pair where a switching function changes sign.
+                        (z, sums) = (z0, sums0);
+                        let mut checks = checks;
+                        let parts = super::solver::substeps(length, TAYLOR_LONGEST);
+                        for _ in 0..parts {
+                            let piece = length / parts as f64;
+                            let (end, more, next) =
+                                self.across_switches(car, wk, k, checks, h, piece, speed, &z)?;
+                            (z, checks) = (end, next);
+                            add_sums(&mut sums, more);
+                        }
+                        switching = Some(checks);
+                        law = LinearLaw::SemiActive(k, c, regions_of(&checks.signs));
+                    }
                 }
                 (Some(slot), None) if checked => {
                     let d = &self.slots[slot];
@@ -1260,21 +1544,10 @@ impl ExactStepper {
                     let parts = super::solver::substeps(length, TAYLOR_LONGEST);
                     for _ in 0..parts {
                         let piece = length / parts as f64;
-                        if let Some(switching) = &switching {
-                            let signals = self.taylor::<TAYLOR_SWITCHED, AUGMENTED>(
-                                slot, piece, &mut z, &mut sums,
-                            )?;
-                            let margin = switching.taylor_margin(&signals);
-                            let clear = (0..7).all(|p| {
-                                switching.clear(&signals.demand[p], &signals.velocity[p], &margin)
-                            });
-                            if !clear {
-                                return None;
-                            }
-                        } else if checked {
-                            let signals = self
+                        if checked {
+                            let demands = self
                                 .taylor::<TAYLOR_ROWS, AUGMENTED>(slot, piece, &mut z, &mut sums)?;
-                            if !signals.demand.iter().all(|d| within(d)) {
+                            if !demands.iter().all(|d| within(d)) {
                                 return None;
                             }
                         } else {
@@ -1289,6 +1562,59 @@ impl ExactStepper {
         Some(ExactStep::from_augmented(&z, sums))
     }
 
+    /// A semi-active stretch of `length` s from `z` (its inputs constant-rate over it) whose
+    /// law switches inside: on the Taylor series of the stretch under the region pair of the
+    /// signs in `switching`, the first sign change of a switching function is bracketed
+    /// between points at most [`SAMPLE_SPACING`] apart (each clear of 0 by the series' own bending bound) and
+    /// located by bisection; the state is taken there from the kept terms, the pair switched
+    /// by the signs, and the rest of the stretch continued the same way, [`MAX_SWITCHES`]
+    /// times at most. `h` is the step's length (its slot holds each pair's generator, F not
+    /// depending on it). The state at the end, the comfort increments and the signs there;
+    /// None (RK4 then) where the demand nears the actuator limit, a sample is too close to
+    /// 0 to decide, or the series does not converge.
+    #[allow(clippy::too_many_arguments)]
+    #[cold]
+    #[inline(never)]
+    fn across_switches(
+        &mut self,
+        car: &HalfCar,
+        wk: &WeightingFilter,
+        k: Controller,
+        switching: Switching,
+        h: f64,
+        length: f64,
+        speed: f64,
+        z: &[f64; AUGMENTED],
+    ) -> Option<([f64; AUGMENTED], [f64; 3], Switching)> {
+        let mut switching = switching;
+        let (mut z, mut sums, mut done) = (*z, [0.0; 3], 0.0);
+        let mut fresh = None;
+        for _ in 0..=MAX_SWITCHES {
+            let law = LinearLaw::SemiActive(k, switching.damping, regions_of(&switching.signs));
+            let slot = self.prepare(car, wk, law, h, speed);
+            let rest = length - done;
+            let series = &mut *self.series;
+            fill_series(&self.slots[slot].generator, self.fma, rest, &z, series)?;
+            let samples = super::solver::substeps(rest, SAMPLE_SPACING);
+            match first_crossing(series, &switching, fresh, samples)? {
+                Crossing::None => {
+                    let end = series.state_at(1.0);
+                    add_sums(&mut sums, series.comfort(1.0, rest));
+                    return Some((end, sums, switching));
+                }
+                Crossing::At { theta, index } => {
+                    z = series.state_at(theta);
+                    add_sums(&mut sums, series.comfort(theta, rest));
+                    done += theta * rest;
+                    switching.signs[index] = -switching.signs[index];
+                    fresh = Some(index);
+                    self.located += 1;
+                }
+            }
+        }
+        None
+    }
+
     /// Moves `z` over `length` s by the Taylor series Σ (length·F)^n·z/n! of the generator in
     /// `slot` (its first `R` rows on the first `C` states: without or with the costate and the
     /// demands), adding the piece's comfort integrals to `sums` from the series of z̈ and a_w
@@ -1301,7 +1627,7 @@ impl ExactStepper {
         length: f64,
         z: &mut [f64; AUGMENTED],
         sums: &mut [f64; 3],
-    ) -> Option<Signals> {
+    ) -> Option<[[f64; 2]; 7]> {
         #[cfg(target_arch = "x86_64")]
         if self.fma {
             // SAFETY: `fma` is true only where the running CPU reported AVX2 and FMA.
@@ -1320,7 +1646,7 @@ impl ExactStepper {
         length: f64,
         z: &mut [f64; AUGMENTED],
         sums: &mut [f64; 3],
-    ) -> Option<Signals> {
+    ) -> Option<[[f64; 2]; 7]> {
         self.taylor_series::<R, C>(slot, length, z, sums)
     }
 
@@ -1332,7 +1658,7 @@ impl ExactStepper {
         length: f64,
         z: &mut [f64; AUGMENTED],
         sums: &mut [f64; 3],
-    ) -> Option<Signals> {
+    ) -> Option<[[f64; 2]; 7]> {
         let g = &self.slots[slot].generator;
         let mut term = *z;
         let mut largest = term.map(f64::abs);
@@ -1342,9 +1668,7 @@ impl ExactStepper {
         let mut heave = [0.0; TAYLOR_TERMS];
         let mut weighted = [0.0; TAYLOR_TERMS];
         let mut demand = [[0.0; TAYLOR_TERMS]; 2];
-        let mut velocity = [[0.0; TAYLOR_TERMS]; 2];
         let with_costate = R > TAYLOR_COSTATE;
-        let switched = R > TAYLOR_VELOCITY;
         let mut used = 0;
         for n in 0..TAYLOR_TERMS {
             // From the third term on the inputs' part of a term is 0 (they are affine in
@@ -1359,10 +1683,6 @@ impl ExactStepper {
             if let Some(d) = acc.get(TAYLOR_DEMAND..TAYLOR_DEMAND + 2) {
                 demand[0][n] = d[0];
                 demand[1][n] = d[1];
-            }
-            if let Some(v) = acc.get(TAYLOR_VELOCITY..TAYLOR_VELOCITY + 2) {
-                velocity[0][n] = v[0];
-                velocity[1][n] = v[1];
             }
             used = n + 1;
             let scale = length / (n + 1) as f64;
@@ -1398,8 +1718,8 @@ impl ExactStepper {
         for (zi, dz) in z.iter_mut().zip(&increment) {
             *zi += dz;
         }
-        let at = |c: &[f64], theta: f64| c[..used].iter().rev().fold(0.0, |p, &x| p * theta + x);
-        let mut signals = Signals::default();
+        let at = |c: &[f64], theta: f64| horner(&c[..used], theta);
+        let mut demands = [[0.0; 2]; 7];
         for (x, w) in GAUSS_NODES.iter().zip(GAUSS_WEIGHTS) {
             let theta = 0.5 * (1.0 + x);
             let zdd = at(&heave, theta);
@@ -1411,27 +1731,13 @@ impl ExactStepper {
             sums[2] += weight * aw2 * aw2;
         }
         if with_costate {
-            let bend = |c: &[f64]| {
-                c[..used]
-                    .iter()
-                    .enumerate()
-                    .map(|(n, x)| (n * n.saturating_sub(1)) as f64 * x.abs())
-                    .sum::<f64>()
-            };
             for (p, theta) in CHECK_POINTS.iter().enumerate() {
                 for i in 0..2 {
-                    signals.demand[p][i] = at(&demand[i], *theta);
-                    if switched {
-                        signals.velocity[p][i] = at(&velocity[i], *theta);
-                    }
+                    demands[p][i] = at(&demand[i], *theta);
                 }
             }
-            for i in 0..2 {
-                signals.bend_demand[i] = bend(&demand[i]);
-                signals.bend_velocity[i] = bend(&velocity[i]);
-            }
         }
-        Some(signals)
+        Some(demands)
     }
 }
 

@@ -25,10 +25,11 @@ fn states(m: &HalfCarModel) -> [f64; N_STATES] {
 
 /// A car released from a displaced, moving state on a flat road under a pitch moment that
 /// ramps through its input derivative: no breakpoint, every step exact but for semi-active
-/// switches, which take RK4 substeps of 1e-5 s (the reference's own step, so that a
-/// comparison measures the exact steps). Returns the final state, each state's peak
-/// magnitude along the run, and the number of exact steps.
-fn released(mode: DamperMode, h: f64, t_end: f64) -> ([f64; N_STATES], [f64; N_STATES], u64) {
+/// switches that cannot be located, which take RK4 substeps of 1e-5 s (the reference's own
+/// step, so that a comparison measures the exact steps). Returns the final state, each
+/// state's peak magnitude along the run, the number of exact steps and of the switches
+/// located inside them.
+fn released(mode: DamperMode, h: f64, t_end: f64) -> ([f64; N_STATES], [f64; N_STATES], u64, u64) {
     let mut m = model(
         mode,
         Road::flat(),
@@ -49,13 +50,13 @@ fn released(mode: DamperMode, h: f64, t_end: f64) -> ([f64; N_STATES], [f64; N_S
             *p = p.max(v.abs());
         }
     }
-    (states(&m), peak, m.exact_steps())
+    (states(&m), peak, m.exact_steps(), m.switches_located())
 }
 
 #[test]
 fn exact_steps_do_not_depend_on_the_communication_step() {
-    let (fine, peak, _) = released(DamperMode::Passive, 1e-4, 2.0);
-    let (reference, _, _) = released(DamperMode::Passive, 1e-3, 2.0);
+    let (fine, peak, _, _) = released(DamperMode::Passive, 1e-4, 2.0);
+    let (reference, _, _, _) = released(DamperMode::Passive, 1e-3, 2.0);
     for (h, against, tolerance) in [
         // 20,000 products of e^{F·0.1ms}, each exact to rounding (≈1e-16), against 2,000:
         // the rounding of the matrix exponential adds up to ≈2e-12 (measured 1.6e-12).
@@ -104,7 +105,7 @@ fn rk4_reference(mode: DamperMode, dt: f64, t_end: f64) -> [f64; N_STATES] {
 #[test]
 fn exact_steps_match_fine_rk4_on_every_state_and_comfort_integral() {
     let t_end = 0.5;
-    let (exact, _, _) = released(DamperMode::Passive, 1e-3, t_end);
+    let (exact, _, _, _) = released(DamperMode::Passive, 1e-3, t_end);
     let fine = rk4_reference(DamperMode::Passive, 1e-5, t_end);
     for i in 0..N_STATES {
         let d = (exact[i] - fine[i]).abs();
@@ -123,21 +124,24 @@ fn exact_steps_match_fine_rk4_on_every_state_and_comfort_integral() {
 #[test]
 fn semi_active_exact_steps_match_fine_rk4_across_damper_switches() {
     let t_end = 0.5;
-    let (exact, peak, taken) = released(DamperMode::SemiActive, 1e-3, t_end);
+    let (exact, peak, taken, located) = released(DamperMode::SemiActive, 1e-3, t_end);
     let fine = rk4_reference(DamperMode::SemiActive, 1e-5, t_end);
-    eprintln!("exact steps: {taken} of 500");
-    // The stretch must hold both exact steps and switches (steps that fell back to RK4).
-    assert!((100..500).contains(&taken), "{taken} exact steps of 500");
+    eprintln!("exact steps: {taken} of 500, {located} switches located inside them");
+    // The stretch must hold switches, located inside exact steps (a step whose switch cannot
+    // be decided falls back to RK4 at the 1e-5 s substeps of `released`).
+    assert!(
+        located >= 10 && taken >= 400,
+        "{taken} exact steps of 500, {located} switches"
+    );
     let worst = (0..N_STATES)
         .map(|i| (exact[i] - fine[i]).abs() / peak[i].max(1e-3))
         .fold(0.0, f64::max);
     eprintln!("largest deviation from RK4 at 1e-5 s: {worst:e} of the state's peak");
     for i in 0..N_STATES {
         let d = (exact[i] - fine[i]).abs();
-        // The steps with a switch are RK4 at 1e-5 s on both sides, on the same grid. The
-        // reference's own error elsewhere is ≤ 1/15 of its difference to RK4 at 2e-5 s,
-        // measured ≤ 1.6e-8 of the peak: ≈1e-9. Measured here: 1.4e-13. (With the default
-        // 1e-4 s fallback substeps the difference is 6.5e-7, RK4's error at the kinks.)
+        // The switches are located on the Taylor series to rounding, the reference locates
+        // them in its 1e-5 s substeps; its own error is ≤ 1/15 of its difference to RK4 at
+        // 2e-5 s, measured ≤ 1.6e-8 of the peak: ≈1e-9.
         assert!(
             d <= 1e-8 * peak[i].max(1e-3),
             "state {i}: exact {} vs RK4 {}",
