@@ -214,7 +214,7 @@ impl CostateFlows {
         *self = Self::default();
     }
 
-    /// e^{−A_clᵀτ}·g as [`CostateEnds::propagate`] computes it, by a kept flow where `tau`
+    /// e^{−A_clᵀτ}·g as [`CostateEnds::propagate_series`] computes it, by a kept flow where `tau`
     /// recurs.
     pub fn propagate(
         &mut self,

@@ -2,9 +2,9 @@
 //! bump for 0.4 s at 40 km/h, a random road always): the feed-forward is carried as the
 //! preview costate g of [`crate::model::preview_costate`], a state of the exact step, and
 //! the step is split where a breakpoint meets a wheel (the road rate and g jump) or the
-//! windows' far end (g jumps). A step refused as exact (saturation, a semi-active switch, a
-//! semi-active step across a breakpoint) goes to RK4, and g is still carried across it on its
-//! own (it does not depend on the car), so the next step starts exact again.
+//! windows' far end (g jumps). A step refused as exact (saturation, a semi-active switch that
+//! cannot be decided) goes to RK4, and g is still carried across it on its own (it does not
+//! depend on the car), so the next step starts exact again.
 
 use super::{
     COMFORT, DISTANCE, MAX_HALVINGS, N_STATES, Plant, SEGMENT_LOOKAHEAD, Span, exact_result,

@@ -26,9 +26,12 @@
 //!
 //! The semi-active projection u_i = −c_i·v_i, c_i = clamp(−d_i/v_i, c_min, c_max), is linear
 //! on each of its three regions per corner (the demand passes; c_min; c_max): the region pair
-//! at the step start gives the law of the step, cached per pair in a few slots, and the step
-//! is kept only if the switching functions v_i, d_i + c_min·v_i and d_i + c_max·v_i (linear
-//! in the state) keep their signs, clear of 0 by a bending margin, at every checked point.
+//! at the step start gives the law of the step, cached per pair in a few slots, and a
+//! sub-interval (or piece of road) is kept if the switching functions v_i, d_i + c_min·v_i and
+//! d_i + c_max·v_i (linear in the state: the fused rows give d and v) keep their signs, clear
+//! of 0 by a bending margin, at every checked point. Where one changes sign, the stretch is
+//! redone on its Taylor series and the switch located on it (module `switches`): the state there,
+//! the pair flipped, the rest of the step under the new pair.
 //!
 //! While a road breakpoint lies inside a preview window the feed-forward is not constant, but
 //! it is linear too: u_ff = M_a·g + (window-end forces), with the preview costate g
@@ -36,13 +39,15 @@
 //! jumping where a breakpoint enters a window or leaves it at a wheel; a step without the
 //! costate uses only the first [`BASE`] columns, at the cost it had before.
 //!
-//! A ramping speed, a semi-active switch, a semi-active step across a breakpoint and
-//! saturated stretches fall back to the RK4 substeps of [`super::solver`].
+//! A ramping speed, saturated stretches and semi-active switches that cannot be decided (a
+//! switching function grazing 0 at a sample, more than 4 in a step)
+//! fall back to the RK4 substeps of [`super::solver`].
 
 use super::comfort::{WK_STATES, WeightingFilter};
 use super::exponential::exp_minus_identity;
 use super::halfcar::{Forces, HalfCar, MechState, RATE, RoadInput};
 use nalgebra::{SMatrix, SVector};
+use switches::{Series, Switching, add_sums, horner, regions_of, semi_active_start};
 
 /// Size of the augmented state `[mech (8), Wk (8), zr1, zr2, żr1, żr2, M, Ṁ, u_ff1, u_ff2,
 /// g (8)]`.
@@ -415,7 +420,7 @@ impl Default for Discretisation {
 /// parameters change (never serialised).
 #[derive(Debug, Clone)]
 pub struct ExactStepper {
-    /// 150 kB in all: on the heap, off the stack of whoever builds the model.
+    /// 490 kB in all: on the heap, off the stack of whoever builds the model.
     slots: Box<[Discretisation]>,
     /// The slot the next new key replaces (oldest first).
     next: usize,
@@ -672,19 +677,6 @@ fn rows_times<const R: usize>(
     rows * Augmented::from(*z)
 }
 
-/// The margins `bend`·|z| (see [`switching_margins`]), the bound's columns read in place.
-#[inline(always)]
-fn bending_margin(bend: &SMatrix<f64, 6, AUGMENTED>, z: &[f64; AUGMENTED]) -> [f64; 6] {
-    let mut margin = [0.0; 6];
-    for (column, zj) in bend.as_slice().chunks_exact(6).zip(z) {
-        let size = zj.abs();
-        for (m, b) in margin.iter_mut().zip(column) {
-            *m += b * size;
-        }
-    }
-    margin
-}
-
 /// Longest gap between two checked points of a sub-interval, as a fraction of it: its start,
 /// the 5 Gauss nodes and its end (nodes 2–3 and 3–4 are 0.269 apart).
 const CHECK_GAP: f64 = 0.27;
@@ -717,332 +709,6 @@ const CHECK_POINTS: [f64; 7] = [
     0.5 * (1.0 + GAUSS_NODES[4]),
     1.0,
 ];
-
-/// Most switches of the semi-active law one step locates ([`ExactStepper::across_switches`]);
-/// a step with more takes the RK4 substeps.
-const MAX_SWITCHES: usize = 4;
-
-/// Longest interval a stretch's switching functions are sampled on before a switch is
-/// bracketed, s (a 1 ms stretch: 8 intervals; a 90 µs piece of the bump: 1).
-const SAMPLE_SPACING: f64 = 125e-6;
-
-/// The Taylor series of one stretch kept term by term: z(θ) = Σ terms[n]·θ^n for θ ∈ [0, 1]
-/// (θ = t / length), and the coefficients of z̈, a_w, the demands and the relative
-/// velocities in θ.
-#[derive(Debug, Clone)]
-struct Series {
-    terms: [[f64; AUGMENTED]; TAYLOR_TERMS + 1],
-    /// Terms of the state kept (the last one negligible).
-    states: usize,
-    /// Coefficients of the signals kept.
-    used: usize,
-    heave: [f64; TAYLOR_TERMS],
-    weighted: [f64; TAYLOR_TERMS],
-    /// [d1, d2, v1, v2].
-    signals: [[f64; TAYLOR_TERMS]; 4],
-}
-
-impl Series {
-    /// The state at θ.
-    fn state_at(&self, theta: f64) -> [f64; AUGMENTED] {
-        let mut z = self.terms[self.states - 1];
-        for term in self.terms[..self.states - 1].iter().rev() {
-            for (zi, ti) in z.iter_mut().zip(term) {
-                *zi = *zi * theta + ti;
-            }
-        }
-        z
-    }
-
-    /// ∫z̈², ∫a_w², ∫a_w⁴ over [0, θ·length] by 5-point Gauss–Legendre (the signals are
-    /// polynomials there, of degree below the series' length: smooth).
-    fn comfort(&self, theta: f64, length: f64) -> [f64; 3] {
-        let mut sums = [0.0; 3];
-        for (x, w) in GAUSS_NODES.iter().zip(GAUSS_WEIGHTS) {
-            let at = 0.5 * theta * (1.0 + x);
-            let zdd = horner(&self.heave[..self.used], at);
-            let aw = horner(&self.weighted[..self.used], at);
-            let weight = 0.5 * theta * length * w;
-            sums[0] += weight * zdd * zdd;
-            sums[1] += weight * aw * aw;
-            sums[2] += weight * aw * aw * aw * aw;
-        }
-        sums
-    }
-
-    /// The coefficients of the six switching functions ([`Switching::values`]).
-    fn switching(&self, c: [f64; 2]) -> [[f64; TAYLOR_TERMS]; 6] {
-        let [d1, d2, v1, v2] = &self.signals;
-        let mut s = [[0.0; TAYLOR_TERMS]; 6];
-        for n in 0..self.used {
-            s[0][n] = v1[n];
-            s[1][n] = v2[n];
-            s[2][n] = d1[n] + c[0] * v1[n];
-            s[3][n] = d2[n] + c[0] * v2[n];
-            s[4][n] = d1[n] + c[1] * v1[n];
-            s[5][n] = d2[n] + c[1] * v2[n];
-        }
-        s
-    }
-}
-
-impl Series {
-    /// A buffer for a series (allocated with the instance: 11 kB).
-    fn buffer() -> Box<Self> {
-        Box::new(Self {
-            terms: [[0.0; AUGMENTED]; TAYLOR_TERMS + 1],
-            states: 0,
-            used: 0,
-            heave: [0.0; TAYLOR_TERMS],
-            weighted: [0.0; TAYLOR_TERMS],
-            signals: [[0.0; TAYLOR_TERMS]; 4],
-        })
-    }
-}
-
-/// The Taylor series of `length` s from `z` under the generator `g`, kept term by term in
-/// `out` until a term is below [`TAYLOR_TOLERANCE`] of every state's largest; None when that
-/// takes more than [`TAYLOR_TERMS`]. Columns that are 0 in every term are skipped: the
-/// costate's when none is carried, the inputs' from the third term on (they are affine).
-fn fill_series(
-    g: &Generator,
-    fma: bool,
-    length: f64,
-    z: &[f64; AUGMENTED],
-    out: &mut Series,
-) -> Option<()> {
-    let carried = !all_zero(&z[COSTATE..]);
-    let inputs = !all_zero(&z[ROAD_HEIGHT..BASE]);
-    out.terms[0] = *z;
-    let mut largest = z.map(f64::abs);
-    for n in 0..TAYLOR_TERMS {
-        let term = &out.terms[n];
-        let acc: [f64; TAYLOR_SWITCHED] = if carried {
-            combine::<TAYLOR_SWITCHED, AUGMENTED, TAYLOR_SWITCHED>(g, term, fma)
-        } else if inputs && n < 2 {
-            combine::<TAYLOR_SWITCHED, BASE, TAYLOR_SWITCHED>(g, term, fma)
-        } else {
-            combine::<TAYLOR_SWITCHED, ROAD_HEIGHT, TAYLOR_SWITCHED>(g, term, fma)
-        };
-        out.heave[n] = acc[TAYLOR_HEAVE];
-        out.weighted[n] = acc[TAYLOR_WEIGHTED];
-        out.signals[0][n] = acc[TAYLOR_DEMAND];
-        out.signals[1][n] = acc[TAYLOR_DEMAND + 1];
-        out.signals[2][n] = acc[TAYLOR_VELOCITY];
-        out.signals[3][n] = acc[TAYLOR_VELOCITY + 1];
-        let scale = length / (n + 1) as f64;
-        let mut going = false;
-        let next = &mut out.terms[n + 1];
-        // Runs of fixed length without a branch per state, so that they vectorise.
-        let mut add = |states: std::ops::Range<usize>, rows: std::ops::Range<usize>| {
-            for (i, &rate) in states.zip(&acc[rows]) {
-                let t = rate * scale;
-                next[i] = t;
-                largest[i] = largest[i].max(t.abs());
-                going |= t.abs() > TAYLOR_TOLERANCE * largest[i];
-            }
-        };
-        add(0..BASE, 0..BASE);
-        if carried {
-            add(COSTATE..AUGMENTED, TAYLOR_COSTATE..TAYLOR_COSTATE + 8);
-        } else {
-            next[COSTATE..].fill(0.0);
-        }
-        if !going {
-            out.used = n + 1;
-            out.states = n + 2;
-            return Some(());
-        }
-    }
-    None
-}
-
-/// Where the switching functions of a stretch first change sign.
-enum Crossing {
-    /// Nowhere in the stretch: its law holds to its end.
-    None,
-    /// Function `index` changes sign just before θ (s at θ has the new sign).
-    At { theta: f64, index: usize },
-}
-
-/// The checks of a semi-active step: the signs its switching functions v, d + c_min·v and
-/// d + c_max·v keep from the step's start (the region pair of the whole step), the dampings
-/// [c_min, c_max] (N·s/m) and the bound on |d| (N).
-#[derive(Debug, Clone, Copy)]
-struct Switching {
-    damping: [f64; 2],
-    signs: [f64; 6],
-    bound: f64,
-}
-
-impl Switching {
-    /// The checks of a step starting at demands `d` and relative velocities `v`.
-    fn new(damping: [f64; 2], d: &[f64], v: &[f64], bound: f64) -> Self {
-        let signs = Self::values(damping, d, v).map(f64::signum);
-        Self {
-            damping,
-            signs,
-            bound,
-        }
-    }
-
-    /// The switching functions [v1, v2, d1 + c_min·v1, d2 + c_min·v2, d1 + c_max·v1, d2 +
-    /// c_max·v2].
-    #[inline(always)]
-    fn values(c: [f64; 2], d: &[f64], v: &[f64]) -> [f64; 6] {
-        [
-            v[0],
-            v[1],
-            d[0] + c[0] * v[0],
-            d[1] + c[0] * v[1],
-            d[0] + c[1] * v[0],
-            d[1] + c[1] * v[1],
-        ]
-    }
-
-    /// Whether at a checked point the demands `d` stay within the bound and every switching
-    /// function keeps its sign, clear of 0 by `margin` (and |v| ≥ 1e-9 m/s, so the
-    /// projection's rule for tiny v cannot apply at the point; between points a dip below
-    /// 1e-9 m/s changes the force by under c_max·1e-9 N).
-    #[inline(always)]
-    fn clear(&self, d: &[f64], v: &[f64], margin: &[f64; 6]) -> bool {
-        let s = Self::values(self.damping, d, v);
-        d[..2].iter().all(|f| f.abs() <= self.bound)
-            && (0..6).all(|i| {
-                let x = s[i] * self.signs[i];
-                x > margin[i] && (i >= 2 || x >= 1e-9)
-            })
-    }
-}
-
-/// Σ c_n·θ^n.
-#[inline(always)]
-fn horner(c: &[f64], theta: f64) -> f64 {
-    c.iter().rev().fold(0.0, |p, &x| p * theta + x)
-}
-
-/// Σ n(n−1)·|c_n|: a bound on |p''(θ)| over θ ∈ [0, 1] of the polynomial p = Σ c_n·θ^n.
-fn bending_bound(c: &[f64]) -> f64 {
-    c.iter()
-        .enumerate()
-        .map(|(n, x)| (n * n.saturating_sub(1)) as f64 * x.abs())
-        .sum()
-}
-
-/// The region pair of the semi-active damper from the signs of its switching functions
-/// ([`Switching::values`]): −d/v < c_min where d + c_min·v has the sign of v, −d/v > c_max
-/// where d + c_max·v has the other (as [`region`] decides it for |v| ≥ 1e-9 m/s).
-fn regions_of(signs: &[f64; 6]) -> [Region; 2] {
-    [0, 1].map(|i| {
-        if signs[2 + i] * signs[i] > 0.0 {
-            Region::Softest
-        } else if signs[4 + i] * signs[i] < 0.0 {
-            Region::Hardest
-        } else {
-            Region::Demand
-        }
-    })
-}
-
-/// The demands (N) and relative velocities (m/s) of the augmented state `z` under the
-/// preview LQR `k`, and the region pair they put the semi-active damper with dampings `c` in.
-fn semi_active_start(
-    car: &HalfCar,
-    k: &Controller,
-    c: [f64; 2],
-    z: &[f64; AUGMENTED],
-) -> ([f64; 2], [f64; 2], [Region; 2]) {
-    let mech = MechState::from_fn(|i, _| z[i]);
-    let road = RoadInput {
-        height: [z[ROAD_HEIGHT], z[ROAD_HEIGHT + 1]],
-        rate: [z[ROAD_RATE], z[ROAD_RATE + 1]],
-    };
-    let g = SVector::<f64, 8>::from_fn(|i, _| z[COSTATE + i]);
-    let feedforward = Forces::new(z[FEEDFORWARD], z[FEEDFORWARD + 1]);
-    let demand = feedforward + k.costate_force * g - k.gain * car.relative_state(&mech, &road);
-    let v = relative_velocity(car, &z[..8]);
-    let regions = [0, 1].map(|i| region(demand[i], v[i], c[0], c[1]));
-    (demand.into(), v, regions)
-}
-
-/// Adds comfort increments.
-fn add_sums(sums: &mut [f64; 3], more: [f64; 3]) {
-    for (s, m) in sums.iter_mut().zip(more) {
-        *s += m;
-    }
-}
-
-/// Where the switching functions of `series` under `switching` first change sign over the
-/// stretch, or None where that cannot be decided: a demand beyond the bound at a sample, or a
-/// function within its margin of 0 at one (the margin M = B·Δθ²/8 of its bending bound B over
-/// the samples' spacing Δθ: a function beyond M at two neighbouring samples with one sign
-/// keeps it between them). The function `fresh` has just changed sign at θ = 0: it is held to
-/// leave 0 with its new sign at a rate its bending cannot undo before the first sample.
-fn first_crossing(
-    series: &Series,
-    switching: &Switching,
-    fresh: Option<usize>,
-    samples: usize,
-) -> Option<Crossing> {
-    let s = series.switching(switching.damping);
-    let used = series.used;
-    let spacing = 1.0 / samples as f64;
-    let mut margin = [0.0; 6];
-    for (m, c) in margin.iter_mut().zip(&s) {
-        *m = bending_bound(&c[..used]) * spacing * spacing / 8.0;
-    }
-    let clear = |k: usize, value: f64| {
-        let x = value * switching.signs[k];
-        x > margin[k] && (k >= 2 || x >= 1e-9)
-    };
-    for (k, c) in s.iter().enumerate() {
-        if Some(k) == fresh {
-            // s(θ)·sign ≥ s(0)·sign + θ·(s'(0)·sign − B·θ/2) with s(0) ≈ 0: positive on the
-            // first interval if s'(0)·sign > B·Δθ (twice what the bending can take away).
-            let slope = c[1] * switching.signs[k];
-            if slope.is_nan() || slope <= bending_bound(&c[..used]) * spacing {
-                return None;
-            }
-        } else if !clear(k, c[0]) {
-            return None;
-        }
-    }
-    let demand = |theta: f64| [0, 1].map(|i| horner(&series.signals[i][..used], theta));
-    for j in 1..=samples {
-        let (a, b) = ((j - 1) as f64 * spacing, j as f64 * spacing);
-        if demand(b).iter().any(|d| d.abs() > switching.bound) {
-            return None;
-        }
-        let mut first: Option<(f64, usize)> = None;
-        for (k, c) in s.iter().enumerate() {
-            let value = horner(&c[..used], b);
-            if value * switching.signs[k] < 0.0 {
-                // Bisection between a (old sign, certified) and b (new sign).
-                let (mut lo, mut hi) = (a, b);
-                for _ in 0..64 {
-                    let mid = 0.5 * (lo + hi);
-                    if mid <= lo || mid >= hi {
-                        break;
-                    }
-                    if horner(&c[..used], mid) * switching.signs[k] < 0.0 {
-                        hi = mid;
-                    } else {
-                        lo = mid;
-                    }
-                }
-                if first.is_none_or(|(t, _)| hi < t) {
-                    first = Some((hi, k));
-                }
-            } else if !clear(k, value) {
-                return None;
-            }
-        }
-        if let Some((theta, index)) = first {
-            return Some(Crossing::At { theta, index });
-        }
-    }
-    Some(Crossing::None)
-}
 
 impl Default for ExactStepper {
     fn default() -> Self {
@@ -1562,59 +1228,6 @@ impl ExactStepper {
         Some(ExactStep::from_augmented(&z, sums))
     }
 
-    /// A semi-active stretch of `length` s from `z` (its inputs constant-rate over it) whose
-    /// law switches inside: on the Taylor series of the stretch under the region pair of the
-    /// signs in `switching`, the first sign change of a switching function is bracketed
-    /// between points at most [`SAMPLE_SPACING`] apart (each clear of 0 by the series' own bending bound) and
-    /// located by bisection; the state is taken there from the kept terms, the pair switched
-    /// by the signs, and the rest of the stretch continued the same way, [`MAX_SWITCHES`]
-    /// times at most. `h` is the step's length (its slot holds each pair's generator, F not
-    /// depending on it). The state at the end, the comfort increments and the signs there;
-    /// None (RK4 then) where the demand nears the actuator limit, a sample is too close to
-    /// 0 to decide, or the series does not converge.
-    #[allow(clippy::too_many_arguments)]
-    #[cold]
-    #[inline(never)]
-    fn across_switches(
-        &mut self,
-        car: &HalfCar,
-        wk: &WeightingFilter,
-        k: Controller,
-        switching: Switching,
-        h: f64,
-        length: f64,
-        speed: f64,
-        z: &[f64; AUGMENTED],
-    ) -> Option<([f64; AUGMENTED], [f64; 3], Switching)> {
-        let mut switching = switching;
-        let (mut z, mut sums, mut done) = (*z, [0.0; 3], 0.0);
-        let mut fresh = None;
-        for _ in 0..=MAX_SWITCHES {
-            let law = LinearLaw::SemiActive(k, switching.damping, regions_of(&switching.signs));
-            let slot = self.prepare(car, wk, law, h, speed);
-            let rest = length - done;
-            let series = &mut *self.series;
-            fill_series(&self.slots[slot].generator, self.fma, rest, &z, series)?;
-            let samples = super::solver::substeps(rest, SAMPLE_SPACING);
-            match first_crossing(series, &switching, fresh, samples)? {
-                Crossing::None => {
-                    let end = series.state_at(1.0);
-                    add_sums(&mut sums, series.comfort(1.0, rest));
-                    return Some((end, sums, switching));
-                }
-                Crossing::At { theta, index } => {
-                    z = series.state_at(theta);
-                    add_sums(&mut sums, series.comfort(theta, rest));
-                    done += theta * rest;
-                    switching.signs[index] = -switching.signs[index];
-                    fresh = Some(index);
-                    self.located += 1;
-                }
-            }
-        }
-        None
-    }
-
     /// Moves `z` over `length` s by the Taylor series Σ (length·F)^n·z/n! of the generator in
     /// `slot` (its first `R` rows on the first `C` states: without or with the costate and the
     /// demands), adding the piece's comfort integrals to `sums` from the series of z̈ and a_w
@@ -1759,50 +1372,6 @@ impl Discretisation {
         }
     }
 
-    /// Moves `z` over `parts` sub-intervals under the semi-active law whose checks
-    /// `switching` holds, from the demands and relative velocities `start` at z: the switching
-    /// functions must keep their signs, clear of 0 by the bending margin, at every checked
-    /// point (the start, the nodes and the end of each sub-interval: the fused rows give d and
-    /// v there). None (z then half-way) where a check fails.
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn propagate_switching(
-        &self,
-        parts: usize,
-        z: &mut [f64; AUGMENTED],
-        sums: &mut [f64; 3],
-        start: ([f64; 2], [f64; 2]),
-        switching: &Switching,
-        inputs: bool,
-        fma: bool,
-    ) -> Option<()> {
-        let carried = !all_zero(&z[COSTATE..]);
-        let (mut demand, mut velocity) = start;
-        for _ in 0..parts {
-            let margin = bending_margin(&self.bend, z);
-            if !switching.clear(&demand, &velocity, &margin) {
-                return None;
-            }
-            let acc = if carried {
-                combine::<FUSED, AUGMENTED, FUSED>(&self.fused, z, fma)
-            } else {
-                // The costate's rows are 0 on these columns: they add nothing.
-                combine_base::<FUSED>(&self.fused, z, inputs, fma)
-            };
-            for i in 0..6 {
-                let at = 2 * i;
-                let (d, v) = (&acc[DEMAND_AT + at..], &acc[VELOCITY_AT + at..]);
-                if !switching.clear(&d[..2], &v[..2], &margin) {
-                    return None;
-                }
-            }
-            self.advance(&acc, z, sums);
-            demand = [acc[DEMAND_AT + 10], acc[DEMAND_AT + 11]];
-            velocity = [acc[VELOCITY_AT + 10], acc[VELOCITY_AT + 11]];
-        }
-        Some(())
-    }
-
     /// Moves `z` over one sub-interval from the fused rows `acc` applied to it, and adds the
     /// sub-interval's ∫z̈², ∫a_w², ∫a_w⁴ to `sums`.
     #[inline(always)]
@@ -1830,6 +1399,9 @@ impl Discretisation {
         z[MOMENT] += z[MOMENT_RATE] * self.sub;
     }
 }
+
+#[path = "switches.rs"]
+mod switches;
 
 #[cfg(test)]
 #[path = "stepper_tests.rs"]
