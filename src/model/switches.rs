@@ -267,7 +267,7 @@ pub(super) fn add_sums(sums: &mut [f64; 3], more: [f64; 3]) {
 pub(super) fn first_crossing(
     series: &Series,
     switching: &Switching,
-    fresh: Option<usize>,
+    fresh: [bool; 6],
     samples: usize,
 ) -> Option<Crossing> {
     let s = series.switching(switching.damping);
@@ -277,16 +277,20 @@ pub(super) fn first_crossing(
     for (m, c) in margin.iter_mut().zip(&s) {
         *m = bending_bound(&c[..used]) * spacing * spacing / 8.0;
     }
+    // A function 0 throughout (a corner at rest) never switches: its force is 0 either way.
+    let idle = s.map(|c| c[..used].iter().all(|&x| x == 0.0));
+    // A velocity leaving 0 may stay below the projection's 1e-9 m/s for a while: there the
+    // law's force and the projection's differ by under c_max·1e-9 N, as between samples.
     let clear = |k: usize, value: f64| {
         let x = value * switching.signs[k];
-        x > margin[k] && (k >= 2 || x >= 1e-9)
+        idle[k] || (x > margin[k] && (k >= 2 || fresh[k] || x >= 1e-9))
     };
     for (k, c) in s.iter().enumerate() {
-        if Some(k) == fresh {
-            // s(θ)·sign ≥ s(0)·sign + θ·(s'(0)·sign − B·θ/2) with s(0) ≈ 0: positive on the
-            // first interval if s'(0)·sign > B·Δθ (twice what the bending can take away).
-            let slope = c[1] * switching.signs[k];
-            if slope.is_nan() || slope <= bending_bound(&c[..used]) * spacing {
+        if idle[k] {
+            continue;
+        }
+        if fresh[k] {
+            if !leaves_zero(&c[..used], switching.signs[k], spacing) {
                 return None;
             }
         } else if !clear(k, c[0]) {
@@ -302,7 +306,7 @@ pub(super) fn first_crossing(
         let mut first: Option<(f64, usize)> = None;
         for (k, c) in s.iter().enumerate() {
             let value = horner(&c[..used], b);
-            if value * switching.signs[k] < 0.0 {
+            if !idle[k] && value * switching.signs[k] < 0.0 {
                 // Bisection between a (old sign, certified) and b (new sign).
                 let (mut lo, mut hi) = (a, b);
                 for _ in 0..64 {
@@ -328,6 +332,76 @@ pub(super) fn first_crossing(
         }
     }
     Some(Crossing::None)
+}
+
+/// The first coefficient after the constant one that is not 0: s(θ) − s(0) ≈ c_m·θ^m near 0.
+fn leading(c: &[f64]) -> Option<(usize, f64)> {
+    c.iter()
+        .enumerate()
+        .skip(1)
+        .find(|(_, x)| **x != 0.0)
+        .map(|(m, x)| (m, *x))
+}
+
+/// Whether a function `c` that is 0 at θ = 0 (to rounding) leaves it with `sign` and keeps it up
+/// to the first sample at `spacing`: on (0, w] it does if w·Σ_{n>m}|c_n| < |c_m| (then
+/// |c_m·θ^m| outweighs the rest), and from w the points w·2^i up to the sample clear their
+/// intervals' bending margins (B·Δθ²/8, each interval half the next).
+fn leaves_zero(c: &[f64], sign: f64, spacing: f64) -> bool {
+    let Some((m, lead)) = leading(c) else {
+        return false;
+    };
+    if lead * sign <= 0.0 {
+        return false;
+    }
+    let tail: f64 = c.iter().skip(m + 1).map(|x| x.abs()).sum();
+    let bend = bending_bound(c);
+    let mut point = spacing;
+    for _ in 0..60 {
+        if point * tail < lead.abs() {
+            return true;
+        }
+        // [point/2, point] must keep the sign: both ends beyond its margin.
+        let margin = bend * (0.5 * point) * (0.5 * point) / 8.0;
+        let clear = |theta: f64| (horner(c, theta) - c[0]) * sign > margin;
+        if !(clear(point) && clear(0.5 * point)) {
+            return false;
+        }
+        point *= 0.5;
+    }
+    false
+}
+
+/// Marks in `fresh` the switching functions of `series` that start at 0 (a relative velocity
+/// below the projection's 1e-9 m/s: a corner at rest) but move, and gives each the sign it
+/// leaves 0 with (its leading term's); whether a sign changed (the region pair with it).
+fn leaving_zero(series: &Series, switching: &mut Switching, fresh: &mut [bool; 6]) -> bool {
+    let used = series.used;
+    let [d1, d2, v1, v2] = &series.signals;
+    let mut changed = false;
+    for (k, leaving) in fresh.iter_mut().enumerate() {
+        let (d, v) = if k % 2 == 0 { (d1, v1) } else { (d2, v2) };
+        let damping = if k < 2 {
+            0.0
+        } else {
+            switching.damping[k / 2 - 1]
+        };
+        let coefficient = |n: usize| if k < 2 { v[n] } else { d[n] + damping * v[n] };
+        let start = coefficient(0);
+        let at_zero = if k < 2 {
+            start.abs() < 1e-9
+        } else {
+            start == 0.0
+        };
+        let lead = (1..used).map(coefficient).find(|x| *x != 0.0);
+        if let (true, Some(lead)) = (at_zero, lead) {
+            *leaving = true;
+            let sign = lead.signum();
+            changed |= sign != switching.signs[k];
+            switching.signs[k] = sign;
+        }
+    }
+    changed
 }
 
 /// The margins `bend`·|z| (see [`switching_margins`]), the bound's columns read in place.
@@ -370,13 +444,21 @@ impl ExactStepper {
     ) -> Option<([f64; AUGMENTED], [f64; 3], Switching)> {
         let mut switching = switching;
         let (mut z, mut sums, mut done) = (*z, [0.0; 3], 0.0);
-        let mut fresh = None;
-        for _ in 0..=MAX_SWITCHES {
+        let mut fresh = [false; 6];
+        for stretch in 0..=MAX_SWITCHES {
             let law = LinearLaw::SemiActive(k, switching.damping, regions_of(&switching.signs));
             let slot = self.prepare(car, wk, law, h, speed);
             let rest = length - done;
             let series = &mut *self.series;
             fill_series(&self.slots[slot].generator, self.fma, rest, &z, series)?;
+            if stretch == 0 && leaving_zero(series, &mut switching, &mut fresh) {
+                // A corner starting at rest leaves it the other way: the other pair's series.
+                let law = LinearLaw::SemiActive(k, switching.damping, regions_of(&switching.signs));
+                let slot = self.prepare(car, wk, law, h, speed);
+                let series = &mut *self.series;
+                fill_series(&self.slots[slot].generator, self.fma, rest, &z, series)?;
+            }
+            let series = &*self.series;
             let samples = crate::model::solver::substeps(rest, SAMPLE_SPACING);
             match first_crossing(series, &switching, fresh, samples)? {
                 Crossing::None => {
@@ -389,7 +471,8 @@ impl ExactStepper {
                     add_sums(&mut sums, series.comfort(theta, rest));
                     done += theta * rest;
                     switching.signs[index] = -switching.signs[index];
-                    fresh = Some(index);
+                    fresh = [false; 6];
+                    fresh[index] = true;
                     self.located += 1;
                 }
             }
@@ -441,5 +524,68 @@ impl Discretisation {
             velocity = [acc[VELOCITY_AT + 10], acc[VELOCITY_AT + 11]];
         }
         Some(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A series with the given demand and relative velocity polynomials in θ (coefficients).
+    fn series(signals: [&[f64]; 4]) -> Box<Series> {
+        let mut s = Series::buffer();
+        s.used = signals.iter().map(|c| c.len()).max().unwrap();
+        for (row, c) in s.signals.iter_mut().zip(signals) {
+            row[..c.len()].copy_from_slice(c);
+        }
+        s
+    }
+
+    fn checks(series: &Series, damping: [f64; 2]) -> Switching {
+        let [d1, d2, v1, v2] = &series.signals;
+        Switching::new(damping, &[d1[0], d2[0]], &[v1[0], v2[0]], 1e9)
+    }
+
+    /// v1 = 0.45 − θ crosses first (d1 + c_max·v1 = 550 − 1000·θ only at 0.55): located at
+    /// 0.45 to rounding, just past the function's own root.
+    #[test]
+    fn the_first_sign_change_is_located_to_rounding() {
+        let s = series([&[100.0], &[100.0], &[0.45, -1.0], &[1.0]]);
+        let checks = checks(&s, [0.0, 1000.0]);
+        match first_crossing(&s, &checks, [false; 6], 8) {
+            Some(Crossing::At { theta, index }) => {
+                assert_eq!(index, 0);
+                assert!((theta - 0.45).abs() <= 4.0 * f64::EPSILON, "{theta}");
+                assert!(0.45 - theta <= 0.0, "just past the root: {theta}");
+            }
+            _ => panic!("no crossing found"),
+        }
+    }
+
+    /// v1 = (θ − 0.5)² + 1e-6 comes within 1e-6 of 0 between samples without crossing: within
+    /// its bending margin (2·(1/8)²/8 ≈ 4e-3) at the sample θ = 0.5, so it is not called
+    /// either way (RK4 takes it); one that stays clear of its margin passes as no crossing.
+    #[test]
+    fn a_near_touch_is_left_undecided_and_a_clear_function_passes() {
+        let touch = series([&[100.0], &[100.0], &[0.250001, -1.0, 1.0], &[1.0]]);
+        assert!(first_crossing(&touch, &checks(&touch, [0.0, 1.0]), [false; 6], 8).is_none());
+        let clear = series([&[100.0], &[100.0], &[0.3, -1.0, 1.0], &[1.0]]);
+        assert!(matches!(
+            first_crossing(&clear, &checks(&clear, [0.0, 1.0]), [false; 6], 8),
+            Some(Crossing::None)
+        ));
+    }
+
+    /// θ − 3θ² leaves 0 upwards and returns to it at θ = 1/3: certified up to a first sample
+    /// at 0.25, refused for one at 0.5 (negative there) and for the wrong sign; θ² (leading
+    /// term of order 2) is certified too.
+    #[test]
+    fn leaving_zero_is_certified_only_up_to_the_return() {
+        let c = [0.0, 1.0, -3.0];
+        assert!(leaves_zero(&c, 1.0, 0.25));
+        assert!(!leaves_zero(&c, 1.0, 0.5));
+        assert!(!leaves_zero(&c, -1.0, 0.25));
+        assert!(leaves_zero(&[0.0, 0.0, 1.0, -0.5], 1.0, 0.5));
+        assert!(!leaves_zero(&[0.0; 4], 1.0, 0.5));
     }
 }
