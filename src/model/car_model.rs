@@ -181,7 +181,14 @@ struct Eval {
 }
 
 impl Plant {
-    fn new(vehicle: VehicleParams, control: ControlParams, mode: DamperMode) -> Self {
+    /// A plant on a flat road, with the exact stepper `exact` (new, or recycled from the
+    /// plant it replaces).
+    fn new(
+        vehicle: VehicleParams,
+        control: ControlParams,
+        mode: DamperMode,
+        exact: ExactStepper,
+    ) -> Self {
         Self {
             car: HalfCar::new(vehicle),
             control,
@@ -203,7 +210,7 @@ impl Plant {
                 source: "",
             },
             displacement_bound: DISPLACEMENT_MARGIN,
-            exact: ExactStepper::default(),
+            exact,
             costate: None,
             costate_ends: None,
             costate_flows: CostateFlows::default(),
@@ -1000,6 +1007,48 @@ pub struct HalfCarModel {
 }
 
 impl HalfCarModel {
+    /// A model at its start values with the exact stepper `exact` (new, or the one of the
+    /// model it replaces, recycled).
+    fn with_stepper(resources: Option<PathBuf>, exact: ExactStepper) -> Self {
+        let mut reals = [0.0; N_REALS];
+        let mut integers = [0; N_INTEGERS];
+        let mut strings = vec![String::new(); crate::variables::N_STRINGS];
+        for v in VARIABLES.iter() {
+            match (v.kind, v.start) {
+                (Kind::Real, Start::Real(x)) => reals[v.slot] = x,
+                (Kind::Integer | Kind::Enumeration, Start::Integer(i)) => integers[v.slot] = i,
+                (Kind::String, Start::String(s)) => strings[v.slot] = s.to_string(),
+                _ => {}
+            }
+        }
+        let (vehicle, control) = params::from_reals(&reals).unwrap_or_default();
+        let mode =
+            DamperMode::from_value(integers[slot::DAMPER_MODE]).unwrap_or(DamperMode::SelfTuning);
+        Self {
+            reals,
+            integers,
+            strings,
+            resources,
+            time: 0.0,
+            start_time: 0.0,
+            distance_carry: 0.0,
+            initialized: false,
+            plant: Plant::new(vehicle, control, mode, exact),
+            input_derivatives: [0.0; 2],
+            inputs: [reals[slot::VEHICLE_SPEED], reals[slot::PITCH_MOMENT]],
+            external: ExternalRoad {
+                height: [
+                    reals[slot::ROAD_HEIGHT_INPUT_FRONT],
+                    reals[slot::ROAD_HEIGHT_INPUT_REAR],
+                ],
+                rate: [0.0; 2],
+            },
+            outputs_valid: false,
+            messages: Vec::new(),
+            reused: Reused::default(),
+        }
+    }
+
     /// Writes one Real by its slot (tests and tools): [`Model::set_reals`] with one value.
     pub fn set_real(&mut self, slot: usize, value: f64) -> Result<(), String> {
         let var = real_variable(slot).ok_or_else(|| format!("no Real variable has slot {slot}"))?;
@@ -1034,7 +1083,8 @@ impl HalfCarModel {
             .reused
             .step_limit(&self.reals, controller.closed_loop())?;
         let message = format!("synthesised LQR, K = {}", format_gain(controller.gain()));
-        let mut plant = Plant::new(vehicle, control, mode);
+        let exact = std::mem::replace(&mut self.plant.exact, ExactStepper::unallocated());
+        let mut plant = Plant::new(vehicle, control, mode, exact.recycled());
         plant.set_road(road);
         plant.profile = profile;
         plant.external = self.external.at(0.0);
@@ -1157,48 +1207,13 @@ impl Model for HalfCarModel {
     const N_EVENT_INDICATORS: usize = N_EVENT_INDICATORS;
 
     fn new(resources: Option<PathBuf>) -> Self {
-        let mut reals = [0.0; N_REALS];
-        let mut integers = [0; N_INTEGERS];
-        let mut strings = vec![String::new(); crate::variables::N_STRINGS];
-        for v in VARIABLES.iter() {
-            match (v.kind, v.start) {
-                (Kind::Real, Start::Real(x)) => reals[v.slot] = x,
-                (Kind::Integer | Kind::Enumeration, Start::Integer(i)) => integers[v.slot] = i,
-                (Kind::String, Start::String(s)) => strings[v.slot] = s.to_string(),
-                _ => {}
-            }
-        }
-        let (vehicle, control) = params::from_reals(&reals).unwrap_or_default();
-        let mode =
-            DamperMode::from_value(integers[slot::DAMPER_MODE]).unwrap_or(DamperMode::SelfTuning);
-        Self {
-            reals,
-            integers,
-            strings,
-            resources,
-            time: 0.0,
-            start_time: 0.0,
-            distance_carry: 0.0,
-            initialized: false,
-            plant: Plant::new(vehicle, control, mode),
-            input_derivatives: [0.0; 2],
-            inputs: [reals[slot::VEHICLE_SPEED], reals[slot::PITCH_MOMENT]],
-            external: ExternalRoad {
-                height: [
-                    reals[slot::ROAD_HEIGHT_INPUT_FRONT],
-                    reals[slot::ROAD_HEIGHT_INPUT_REAR],
-                ],
-                rate: [0.0; 2],
-            },
-            outputs_valid: false,
-            messages: Vec::new(),
-            reused: Reused::default(),
-        }
+        Self::with_stepper(resources, ExactStepper::default())
     }
 
     fn reset(&mut self, resources: Option<PathBuf>) {
         let reused = std::mem::take(&mut self.reused);
-        *self = Self::new(resources);
+        let exact = std::mem::replace(&mut self.plant.exact, ExactStepper::unallocated());
+        *self = Self::with_stepper(resources, exact.recycled());
         self.reused = reused;
     }
 

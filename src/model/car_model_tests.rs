@@ -1299,3 +1299,34 @@ fn a_semi_active_car_before_the_bump_stays_at_rest_and_carries_its_costate() {
     eprintln!("semi-active over the bump: {exact} of {window_steps} window steps exact");
     assert!(2 * exact > window_steps as u64, "{exact} of {window_steps}");
 }
+
+#[test]
+fn a_reset_instance_keeps_no_discretisation_of_its_last_run() {
+    // fmi2Reset keeps the exact stepper's slots (their allocation), not what they hold: a run
+    // after a reset with another sprung mass must equal, bit for bit, the run of a new
+    // instance with that mass (a cached e^{Fh} of the old car would move every state).
+    let run = |m: &mut HalfCarModel| {
+        m.set_integer(slot::DAMPER_MODE, DamperMode::SemiActive as i32)
+            .unwrap();
+        m.set_real(slot::SPRUNG_MASS, 1800.0).unwrap();
+        m.set_start_time(0.0);
+        m.exit_initialization_with_road(Road::paper_bump()).unwrap();
+        for _ in 0..400 {
+            m.do_step(1e-3).unwrap();
+        }
+        (m.state(), m.discretisations_built())
+    };
+    let mut used = model(DamperMode::SemiActive, Road::paper_bump());
+    for _ in 0..400 {
+        used.do_step(1e-3).unwrap();
+    }
+    assert!(used.discretisations_built() > 0);
+    used.reset(None);
+    let (after_reset, built) = run(&mut used);
+    let (fresh, fresh_built) = run(&mut HalfCarModel::new(None));
+    assert_eq!(after_reset, fresh);
+    assert_eq!(
+        built, fresh_built,
+        "the reset instance reused a discretisation"
+    );
+}

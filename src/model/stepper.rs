@@ -441,7 +441,8 @@ pub struct ExactStepper {
     /// The slot the last piece between two breakpoints found: tried first for the next one.
     last_piece: usize,
     /// The series of a stretch whose semi-active law switches ([`ExactStepper::across_switches`]).
-    series: Box<Series>,
+    /// None only in [`ExactStepper::unallocated`].
+    series: Option<Box<Series>>,
 }
 
 /// One piece of an exact step between road breakpoints: where it starts (s after the step's
@@ -714,6 +715,18 @@ impl Default for ExactStepper {
     fn default() -> Self {
         Self {
             slots: (0..SLOTS).map(|_| Discretisation::default()).collect(),
+            series: Some(Series::buffer()),
+            ..Self::unallocated()
+        }
+    }
+}
+
+impl ExactStepper {
+    /// A placeholder without slots (nothing allocated) to move a stepper out of a plant with;
+    /// [`ExactStepper::recycled`] makes it whole.
+    pub fn unallocated() -> Self {
+        Self {
+            slots: Box::default(),
             next: 0,
             taken: 0,
             built: 0,
@@ -722,7 +735,22 @@ impl Default for ExactStepper {
             last: 0,
             wanted: f64::NAN,
             last_piece: 0,
-            series: Series::buffer(),
+            series: None,
+        }
+    }
+
+    /// This stepper as [`ExactStepper::default`] makes one, but in its own allocation: a sweep
+    /// resets and initialises an instance per run, and zeroing 490 kB of new slots twice a run
+    /// cost more than a passive run's first milliseconds.
+    pub fn recycled(mut self) -> Self {
+        if self.slots.len() != SLOTS || self.series.is_none() {
+            return Self::default();
+        }
+        self.invalidate();
+        Self {
+            slots: self.slots,
+            series: self.series,
+            ..Self::unallocated()
         }
     }
 }

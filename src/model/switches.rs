@@ -449,16 +449,16 @@ impl ExactStepper {
             let law = LinearLaw::SemiActive(k, switching.damping, regions_of(&switching.signs));
             let slot = self.prepare(car, wk, law, h, speed);
             let rest = length - done;
-            let series = &mut *self.series;
+            let series = self.series.as_deref_mut()?;
             fill_series(&self.slots[slot].generator, self.fma, rest, &z, series)?;
             if stretch == 0 && leaving_zero(series, &mut switching, &mut fresh) {
                 // A corner starting at rest leaves it the other way: the other pair's series.
                 let law = LinearLaw::SemiActive(k, switching.damping, regions_of(&switching.signs));
                 let slot = self.prepare(car, wk, law, h, speed);
-                let series = &mut *self.series;
+                let series = self.series.as_deref_mut()?;
                 fill_series(&self.slots[slot].generator, self.fma, rest, &z, series)?;
             }
-            let series = &*self.series;
+            let series = self.series.as_deref()?;
             let samples = crate::model::solver::substeps(rest, SAMPLE_SPACING);
             match first_crossing(series, &switching, fresh, samples)? {
                 Crossing::None => {
