@@ -740,8 +740,8 @@ impl ExactStepper {
     }
 
     /// This stepper as [`ExactStepper::default`] makes one, but in its own allocation: a sweep
-    /// resets and initialises an instance per run, and zeroing 490 kB of new slots twice a run
-    /// cost more than a passive run's first milliseconds.
+    /// resets and initialises an instance per run, and allocating and zeroing 490 kB of new
+    /// slots at each (twice a run) is work a run need not do.
     pub fn recycled(mut self) -> Self {
         if self.slots.len() != SLOTS || self.series.is_none() {
             return Self::default();
@@ -1124,7 +1124,8 @@ impl ExactStepper {
     ) -> Option<ExactStep> {
         let checked = !matches!(law, LinearLaw::Passive);
         let bound = FORCE_MARGIN * force_limit;
-        // Semi-active: the region pair at the step's start is the law of every piece.
+        // Semi-active: the region pair at the step's start, switched where a switching
+        // function changes sign inside a piece.
         let mut law = law;
         let mut switching = None;
         let within = |u: &[f64]| u.iter().all(|f| f.abs() <= bound);
