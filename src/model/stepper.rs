@@ -668,6 +668,22 @@ where
     exp_minus_identity(a).unwrap_or_else(|| a.exp() - SMatrix::<f64, N, N>::identity())
 }
 
+/// Adds to `sums` ∫z̈², ∫a_w², ∫a_w⁴ over [0, θ·`length`] of a piece whose z̈ and a_w are the
+/// polynomials `heave` and `weighted` in θ, by 5-point Gauss–Legendre (smooth there).
+#[inline(always)]
+fn add_comfort(sums: &mut [f64; 3], heave: &[f64], weighted: &[f64], theta: f64, length: f64) {
+    for (x, w) in GAUSS_NODES.iter().zip(GAUSS_WEIGHTS) {
+        let at = 0.5 * theta * (1.0 + x);
+        let zdd = horner(heave, at);
+        let aw = horner(weighted, at);
+        let aw2 = aw * aw;
+        let weight = 0.5 * theta * length * w;
+        sums[0] += weight * zdd * zdd;
+        sums[1] += weight * aw2;
+        sums[2] += weight * aw2 * aw2;
+    }
+}
+
 /// `rows`·`z`, the rows borrowed (a product with a cached slot's field by value moves its
 /// kilobytes into the product first).
 #[inline(always)]
@@ -1362,16 +1378,7 @@ impl ExactStepper {
         }
         let at = |c: &[f64], theta: f64| horner(&c[..used], theta);
         let mut demands = [[0.0; 2]; 7];
-        for (x, w) in GAUSS_NODES.iter().zip(GAUSS_WEIGHTS) {
-            let theta = 0.5 * (1.0 + x);
-            let zdd = at(&heave, theta);
-            let aw = at(&weighted, theta);
-            let aw2 = aw * aw;
-            let weight = 0.5 * length * w;
-            sums[0] += weight * zdd * zdd;
-            sums[1] += weight * aw2;
-            sums[2] += weight * aw2 * aw2;
-        }
+        add_comfort(sums, &heave[..used], &weighted[..used], 1.0, length);
         if with_costate {
             for (p, theta) in CHECK_POINTS.iter().enumerate() {
                 for i in 0..2 {

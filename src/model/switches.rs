@@ -40,20 +40,16 @@ impl Series {
         z
     }
 
-    /// ∫z̈², ∫a_w², ∫a_w⁴ over [0, θ·length] by 5-point Gauss–Legendre (the signals are
-    /// polynomials there, of degree below the series' length: smooth).
-    pub(super) fn comfort(&self, theta: f64, length: f64) -> [f64; 3] {
-        let mut sums = [0.0; 3];
-        for (x, w) in GAUSS_NODES.iter().zip(GAUSS_WEIGHTS) {
-            let at = 0.5 * theta * (1.0 + x);
-            let zdd = horner(&self.heave[..self.used], at);
-            let aw = horner(&self.weighted[..self.used], at);
-            let weight = 0.5 * theta * length * w;
-            sums[0] += weight * zdd * zdd;
-            sums[1] += weight * aw * aw;
-            sums[2] += weight * aw * aw * aw * aw;
-        }
-        sums
+    /// Adds the comfort integrals over [0, θ·length] to `sums` ([`add_comfort`]).
+    pub(super) fn add_comfort(&self, sums: &mut [f64; 3], theta: f64, length: f64) {
+        let used = self.used;
+        add_comfort(
+            sums,
+            &self.heave[..used],
+            &self.weighted[..used],
+            theta,
+            length,
+        );
     }
 
     /// The coefficients of the six switching functions ([`Switching::values`]).
@@ -70,9 +66,7 @@ impl Series {
         }
         s
     }
-}
 
-impl Series {
     /// A buffer for a series (allocated with the instance: 11 kB).
     pub(super) fn buffer() -> Box<Self> {
         Box::new(Self {
@@ -376,24 +370,21 @@ fn leaves_zero(c: &[f64], sign: f64, spacing: f64) -> bool {
 /// below the projection's 1e-9 m/s: a corner at rest) but move, and gives each the sign it
 /// leaves 0 with (its leading term's); whether a sign changed (the region pair with it).
 fn leaving_zero(series: &Series, switching: &mut Switching, fresh: &mut [bool; 6]) -> bool {
-    let used = series.used;
     let [d1, d2, v1, v2] = &series.signals;
+    // The six functions' coefficients of θ^n, from the signals' (as Switching::values).
+    let coefficients =
+        |n: usize| Switching::values(switching.damping, &[d1[n], d2[n]], &[v1[n], v2[n]]);
+    let start = coefficients(0);
     let mut changed = false;
     for (k, leaving) in fresh.iter_mut().enumerate() {
-        let (d, v) = if k % 2 == 0 { (d1, v1) } else { (d2, v2) };
-        let damping = if k < 2 {
-            0.0
-        } else {
-            switching.damping[k / 2 - 1]
-        };
-        let coefficient = |n: usize| if k < 2 { v[n] } else { d[n] + damping * v[n] };
-        let start = coefficient(0);
         let at_zero = if k < 2 {
-            start.abs() < 1e-9
+            start[k].abs() < 1e-9
         } else {
-            start == 0.0
+            start[k] == 0.0
         };
-        let lead = (1..used).map(coefficient).find(|x| *x != 0.0);
+        let lead = (1..series.used)
+            .map(|n| coefficients(n)[k])
+            .find(|x| *x != 0.0);
         if let (true, Some(lead)) = (at_zero, lead) {
             *leaving = true;
             let sign = lead.signum();
@@ -463,12 +454,12 @@ impl ExactStepper {
             match first_crossing(series, &switching, fresh, samples)? {
                 Crossing::None => {
                     let end = series.state_at(1.0);
-                    add_sums(&mut sums, series.comfort(1.0, rest));
+                    series.add_comfort(&mut sums, 1.0, rest);
                     return Some((end, sums, switching));
                 }
                 Crossing::At { theta, index } => {
                     z = series.state_at(theta);
-                    add_sums(&mut sums, series.comfort(theta, rest));
+                    series.add_comfort(&mut sums, theta, rest);
                     done += theta * rest;
                     switching.signs[index] = -switching.signs[index];
                     fresh = [false; 6];
