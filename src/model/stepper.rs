@@ -97,8 +97,8 @@ type Transition = SMatrix<f64, AUGMENTED, AUGMENTED>;
 
 /// Rows of the fused propagation of one sub-interval: the moving states (mechanical and Wk),
 /// z̈ and a_w at the 5 Gauss nodes, the two demands at the 5 nodes and the end, the preview
-/// costate, and the two relative velocities at the 5 nodes and the end.
-const FUSED: usize = VELOCITY_AT + 12;
+/// costate, and the two relative velocities at the end.
+const FUSED: usize = VELOCITY_AT + 2;
 /// Where z̈ at the nodes starts in the fused rows (then a_w, then the demands [front, rear]
 /// at the 5 nodes and at the sub-interval's end).
 const HEAVE_AT: usize = ROAD_HEIGHT;
@@ -111,8 +111,9 @@ const COSTATE_AT: usize = DEMAND_AT + 12;
 const CHECKED: usize = COSTATE_AT;
 /// The rows a law with a force to check and a costate needs end here.
 const WITH_COSTATE: usize = COSTATE_AT + 8;
-/// Where the relative velocities [front, rear] at the 5 nodes and at the end start: after the
-/// costate, as only the semi-active law reads them (its switching functions are d + c·v).
+/// Where the relative velocities [front, rear] at the end start: after the costate, as only
+/// the semi-active law reads them (its switching functions are d + c·v, checked at the ends
+/// of a sub-interval: see [`switching_margins`]).
 const VELOCITY_AT: usize = WITH_COSTATE;
 
 /// The fused rows, column by column: a sub-interval is then the sum of the columns scaled by
@@ -659,6 +660,28 @@ fn exp_minus_identity_of_base(f: &Transition, tau: f64) -> Transition {
     out
 }
 
+/// e^{F·τ} − I where the costate drives no other state (a semi-active pair with neither
+/// corner on the demand: its forces −c·v read only the relative velocities, and the costate
+/// only the checked demands): F is block diagonal, and so is e^{Fτ} − I, two exponentials of
+/// 24 and 8 states at (24³ + 8³)/32³ = 44 % of the work. None where F couples them.
+fn exp_minus_identity_of_blocks(f: &Transition, tau: f64) -> Option<Transition> {
+    let coupled = f
+        .fixed_view::<BASE, 8>(0, COSTATE)
+        .iter()
+        .any(|&x| x != 0.0)
+        || f.fixed_view::<8, BASE>(COSTATE, 0)
+            .iter()
+            .any(|&x| x != 0.0);
+    if coupled {
+        return None;
+    }
+    let mut out = exp_minus_identity_of_base(f, tau);
+    let costate: SMatrix<f64, 8, 8> = f.fixed_view::<8, 8>(COSTATE, COSTATE).into_owned() * tau;
+    out.fixed_view_mut::<8, 8>(COSTATE, COSTATE)
+        .copy_from(&increment_of(&costate));
+    Some(out)
+}
+
 /// e^A − I by [`exp_minus_identity`], or (its Padé denominator singular, which no physical
 /// car's generator makes) e^A − I from the plain exponential, a rounding of I less exact.
 fn increment_of<const N: usize>(a: &SMatrix<f64, N, N>) -> SMatrix<f64, N, N>
@@ -694,25 +717,24 @@ fn rows_times<const R: usize>(
     rows * Augmented::from(*z)
 }
 
-/// Longest gap between two checked points of a sub-interval, as a fraction of it: its start,
-/// the 5 Gauss nodes and its end (nodes 2–3 and 3–4 are 0.269 apart).
-const CHECK_GAP: f64 = 0.27;
-
-/// The bending bound of the switching functions s = S·z over a sub-interval: a function with
-/// the same sign and |s| > M at two checked points Δt apart cannot reach 0 between them if
-/// M ≥ max|s̈|·Δt²/8. s̈ = S·F²·e^{Fτ}·z0, so |s̈| ≤ Σ_j |(S·F²·e^{Fτ})_j|·|z0_j|; the row
-/// maxima are taken over the checked points (`bending`: S·F²·e^{Fτ} at each) and doubled for
-/// the stretches between them (the rows are sums of the car's modes and vary by far less than
-/// 2× over 0.27 ms).
+/// The bending bound of the switching functions s = S·z over a sub-interval of `length` s: a
+/// function with the same sign and |s| > M at its two ends cannot reach 0 between them if
+/// M ≥ max|s̈|·length²/8. s̈ = S·F²·e^{Fτ}·z0, so |s̈| ≤ Σ_j |(S·F²·e^{Fτ})_j|·|z0_j|; the row
+/// maxima are taken at the start, the 5 Gauss nodes and the end (`bending`: S·F²·e^{Fτ} at
+/// each) and doubled for the stretches between them (the rows are sums of the car's modes
+/// and vary by far less than 2× over the 0.27 of a sub-interval between two of them). Checking
+/// only the ends, with this margin, cost 127 fewer instructions a semi-active step than
+/// checking the nodes too with a margin for the nodes' gaps (the rows of the nodes' relative
+/// velocities are gone and the margins are rarely the tighter test).
 fn switching_margins<'a>(
     bending: impl Iterator<Item = &'a SMatrix<f64, 6, AUGMENTED>>,
-    gap: f64,
+    length: f64,
 ) -> SMatrix<f64, 6, AUGMENTED> {
     let mut bend = SMatrix::<f64, 6, AUGMENTED>::zeros();
     for rows in bending {
         bend = bend.zip_map(rows, |a, b| a.max(b.abs()));
     }
-    bend * (2.0 * gap * gap / 8.0)
+    bend * (2.0 * length * length / 8.0)
 }
 
 /// Where a Taylor piece's signals are checked, as fractions θ of the piece: its start, the
@@ -891,7 +913,7 @@ impl Discretisation {
         let increment = if passive {
             exp_minus_identity_of_base(&f, sub)
         } else {
-            increment_of(&(f * sub))
+            exp_minus_identity_of_blocks(&f, sub).unwrap_or_else(|| increment_of(&(f * sub)))
         };
         d.sub = sub;
         for (j, column) in d.generator.iter_mut().enumerate() {
@@ -943,8 +965,10 @@ impl Discretisation {
                 }
                 column[DEMAND_AT + 2 * i] = rows[(2, j)];
                 column[DEMAND_AT + 2 * i + 1] = rows[(3, j)];
-                column[VELOCITY_AT + 2 * i] = rows[(4, j)];
-                column[VELOCITY_AT + 2 * i + 1] = rows[(5, j)];
+                if i == 5 {
+                    column[VELOCITY_AT] = rows[(4, j)];
+                    column[VELOCITY_AT + 1] = rows[(5, j)];
+                }
             }
         }
         for (w, g) in d.weights.iter_mut().zip(GAUSS_WEIGHTS) {
@@ -971,7 +995,7 @@ impl Discretisation {
                         .copy_from(&(demand + velocity * c[1]));
                     s
                 });
-                switching_margins(bending.iter(), CHECK_GAP * sub)
+                switching_margins(bending.iter(), sub)
             }
             _ => SMatrix::zeros(),
         };

@@ -500,3 +500,39 @@ fn the_fma_and_sse2_kernels_agree() {
         }
     }
 }
+
+#[test]
+fn a_decoupled_generator_is_exponentiated_by_its_blocks() {
+    // A generator whose costate neither drives nor is driven by the other states (a
+    // semi-active pair with no corner on the demand): e^{Fτ} − I by the 24- and 8-state
+    // blocks equals the whole one's to a few roundings of the entries' scale (both are
+    // Padé approximants exact to rounding; the blocks' are balanced and scaled apart). A
+    // coupled one is refused.
+    let mut f = Transition::from_fn(|i, j| {
+        let x = ((i * 7 + j * 13) % 17) as f64 - 8.0;
+        if i == j { -40.0 - i as f64 } else { 3.0 * x }
+    });
+    for i in 0..BASE {
+        for j in COSTATE..AUGMENTED {
+            f[(i, j)] = 0.0;
+            f[(j, i)] = 0.0;
+        }
+    }
+    let tau = 1e-3;
+    let blocks = exp_minus_identity_of_blocks(&f, tau).expect("decoupled");
+    let whole = increment_of(&(f * tau));
+    let scale = whole.amax();
+    assert!(
+        (blocks - whole).amax() <= 1e-14 * scale,
+        "{:e}",
+        (blocks - whole).amax() / scale
+    );
+    for i in 0..BASE {
+        for j in COSTATE..AUGMENTED {
+            assert_eq!(blocks[(i, j)], 0.0);
+            assert_eq!(blocks[(j, i)], 0.0);
+        }
+    }
+    f[(3, COSTATE + 2)] = 1.0;
+    assert!(exp_minus_identity_of_blocks(&f, tau).is_none());
+}

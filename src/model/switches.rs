@@ -180,14 +180,15 @@ impl Switching {
         ]
     }
 
-    /// Whether at a checked point the demands `d` stay within the bound and every switching
-    /// function keeps its sign, clear of 0 by `margin` (and |v| ≥ 1e-9 m/s, so the
-    /// projection's rule for tiny v cannot apply at the point; between points a dip below
-    /// 1e-9 m/s changes the force by under c_max·1e-9 N).
+    /// Whether at an end of a sub-interval the demands `d` stay within the bound and every
+    /// switching function keeps its sign, clear of 0 by `margin` (and |v| ≥ 1e-9 m/s, so the
+    /// projection's rule for tiny v cannot apply there; between the ends a dip below 1e-9 m/s
+    /// changes the force by under c_max·1e-9 N). The demand's own bending bound, |d̈| ≤
+    /// |(d + c_min·v)¨| + c_min·|v̈|, keeps it within the bound between the ends too.
     #[inline(always)]
     pub(super) fn clear(&self, d: &[f64], v: &[f64], margin: &[f64; 6]) -> bool {
         let s = Self::values(self.damping, d, v);
-        d[..2].iter().all(|f| f.abs() <= self.bound)
+        (0..2).all(|i| d[i].abs() + margin[2 + i] + self.damping[0] * margin[i] <= self.bound)
             && (0..6).all(|i| {
                 let x = s[i] * self.signs[i];
                 x > margin[i] && (i >= 2 || x >= 1e-9)
@@ -475,9 +476,9 @@ impl ExactStepper {
 impl Discretisation {
     /// Moves `z` over `parts` sub-intervals under the semi-active law whose checks
     /// `switching` holds, from the demands and relative velocities `start` at z: the switching
-    /// functions must keep their signs, clear of 0 by the bending margin, at every checked
-    /// point (the start, the nodes and the end of each sub-interval: the fused rows give d and
-    /// v there). None (z then half-way) where a check fails.
+    /// functions must keep their signs, clear of 0 by the bending margin, at both ends of each
+    /// sub-interval (the fused rows give d and v at its end). None (z then half-way) where a
+    /// check fails.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     pub(super) fn propagate_switching(
@@ -503,16 +504,12 @@ impl Discretisation {
                 // The costate's rows are 0 on these columns: they add nothing.
                 combine_base::<FUSED>(&self.fused, z, inputs, fma)
             };
-            for i in 0..6 {
-                let at = 2 * i;
-                let (d, v) = (&acc[DEMAND_AT + at..], &acc[VELOCITY_AT + at..]);
-                if !switching.clear(&d[..2], &v[..2], &margin) {
-                    return None;
-                }
+            demand = [acc[DEMAND_AT + 10], acc[DEMAND_AT + 11]];
+            velocity = [acc[VELOCITY_AT], acc[VELOCITY_AT + 1]];
+            if !switching.clear(&demand, &velocity, &margin) {
+                return None;
             }
             self.advance(&acc, z, sums);
-            demand = [acc[DEMAND_AT + 10], acc[DEMAND_AT + 11]];
-            velocity = [acc[VELOCITY_AT + 10], acc[VELOCITY_AT + 11]];
         }
         Some(())
     }
@@ -578,5 +575,20 @@ mod tests {
         assert!(!leaves_zero(&c, -1.0, 0.25));
         assert!(leaves_zero(&[0.0, 0.0, 1.0, -0.5], 1.0, 0.5));
         assert!(!leaves_zero(&[0.0; 4], 1.0, 0.5));
+    }
+
+    /// A demand 2,900 N at both ends of a sub-interval, under a bound of 2,970 N: clear with
+    /// no bending and with a bending bound |(d + c_min·v)¨| + c_min·|v̈| of 60 + 1·0.5 N in
+    /// the margins, refused with one of 70 + 0.5 N, which could carry it past the bound
+    /// between the ends; and a switching function refused where its margin exceeds its value.
+    #[test]
+    fn the_demand_and_the_switching_functions_keep_their_bending_margins() {
+        let switching = Switching::new([1.0, 2.0], &[2900.0, 2900.0], &[1.0, 1.0], 2970.0);
+        let (d, v) = ([2900.0, 2900.0], [1.0, 1.0]);
+        assert!(switching.clear(&d, &v, &[0.0; 6]));
+        assert!(switching.clear(&d, &v, &[0.5, 0.0, 60.0, 0.0, 0.0, 0.0]));
+        assert!(!switching.clear(&d, &v, &[0.5, 0.0, 70.0, 0.0, 0.0, 0.0]));
+        // d + c_max·v = 2,902 N, its margin 2,903 N.
+        assert!(!switching.clear(&d, &v, &[0.0, 0.0, 0.0, 0.0, 2903.0, 0.0]));
     }
 }
