@@ -95,26 +95,32 @@ const GAUSS_WEIGHTS: [f64; 5] = [
 type Augmented = SVector<f64, AUGMENTED>;
 type Transition = SMatrix<f64, AUGMENTED, AUGMENTED>;
 
-/// Rows of the fused propagation of one sub-interval: the moving states (mechanical and Wk),
-/// z̈ and a_w at the 5 Gauss nodes, the two demands at the 5 nodes and the end, the preview
-/// costate, and the two relative velocities at the end.
-const FUSED: usize = VELOCITY_AT + 2;
-/// Where z̈ at the nodes starts in the fused rows (then a_w, then the demands [front, rear]
-/// at the 5 nodes and at the sub-interval's end).
+/// Rows of the fused propagation of one sub-interval, in the order that lets each law take a
+/// prefix: the moving states (mechanical and Wk) and z̈ and a_w at the 5 Gauss nodes (every
+/// law), the two demands and relative velocities at the sub-interval's end (the semi-active
+/// law's checks), the demands at the 5 nodes (the self-tuning law's), then the preview
+/// costate. A semi-active step without a costate combines 30 rows, not 48.
+const FUSED: usize = WITH_COSTATE;
+/// Where z̈ at the nodes starts in the fused rows (then a_w).
 const HEAVE_AT: usize = ROAD_HEIGHT;
 const WEIGHTED_AT: usize = HEAVE_AT + 5;
-const DEMAND_AT: usize = WEIGHTED_AT + 5;
 /// The fused rows a law without a force to check needs.
-const UNCHECKED: usize = DEMAND_AT;
+const UNCHECKED: usize = WEIGHTED_AT + 5;
+/// The demands [front, rear] at the sub-interval's end, N.
+const DEMAND_END: usize = UNCHECKED;
+/// The relative velocities [front, rear] at the end, m/s: only the semi-active law reads them
+/// (its switching functions are d + c·v, checked at the ends of a sub-interval: see
+/// [`switching_margins`]).
+const VELOCITY_AT: usize = DEMAND_END + 2;
+/// The rows a semi-active step without a costate needs end here.
+const SWITCHED: usize = VELOCITY_AT + 2;
+/// The demands [front, rear] at the 5 nodes, N: the self-tuning law checks its bound there.
+const DEMAND_NODES: usize = SWITCHED;
 /// Where the costate rows start: the rows a law with a force to check needs end here.
-const COSTATE_AT: usize = DEMAND_AT + 12;
+const COSTATE_AT: usize = DEMAND_NODES + 10;
 const CHECKED: usize = COSTATE_AT;
 /// The rows a law with a force to check and a costate needs end here.
 const WITH_COSTATE: usize = COSTATE_AT + 8;
-/// Where the relative velocities [front, rear] at the end start: after the costate, as only
-/// the semi-active law reads them (its switching functions are d + c·v, checked at the ends
-/// of a sub-interval: see [`switching_margins`]).
-const VELOCITY_AT: usize = WITH_COSTATE;
 
 /// The fused rows, column by column: a sub-interval is then the sum of the columns scaled by
 /// the state's entries, which vectorises (the SSE2 path skips the entries that are 0: the
@@ -963,9 +969,12 @@ impl Discretisation {
                     column[HEAVE_AT + i] = rows[(0, j)];
                     column[WEIGHTED_AT + i] = rows[(1, j)];
                 }
-                column[DEMAND_AT + 2 * i] = rows[(2, j)];
-                column[DEMAND_AT + 2 * i + 1] = rows[(3, j)];
-                if i == 5 {
+                if i < 5 {
+                    column[DEMAND_NODES + 2 * i] = rows[(2, j)];
+                    column[DEMAND_NODES + 2 * i + 1] = rows[(3, j)];
+                } else {
+                    column[DEMAND_END] = rows[(2, j)];
+                    column[DEMAND_END + 1] = rows[(3, j)];
                     column[VELOCITY_AT] = rows[(4, j)];
                     column[VELOCITY_AT + 1] = rows[(5, j)];
                 }
@@ -1071,6 +1080,9 @@ impl ExactStepper {
         let d = &self.slots[slot];
         let parts = d.key.map_or(1, |k| k.2);
         let within = |u: &[f64]| u.iter().all(|f| f.abs() <= bound);
+        let within_checked = |acc: &[f64]| {
+            within(&acc[DEMAND_END..VELOCITY_AT]) && within(&acc[DEMAND_NODES..CHECKED])
+        };
         let mut sums = [0.0; 3];
         let carried = !all_zero(costate);
         match law {
@@ -1084,13 +1096,13 @@ impl ExactStepper {
                     // The demands at the nodes and at the end; the end is the next start.
                     if carried {
                         let acc = combine::<WITH_COSTATE, AUGMENTED, FUSED>(&d.fused, &z, self.fma);
-                        if !within(&acc[DEMAND_AT..CHECKED]) {
+                        if !within_checked(&acc) {
                             return None;
                         }
                         d.advance(&acc, &mut z, &mut sums);
                     } else {
                         let acc = combine_base::<CHECKED>(&d.fused, &z, inputs, self.fma);
-                        if !within(&acc[DEMAND_AT..]) {
+                        if !within_checked(&acc) {
                             return None;
                         }
                         d.advance(&acc, &mut z, &mut sums);
@@ -1169,6 +1181,9 @@ impl ExactStepper {
         let mut law = law;
         let mut switching = None;
         let within = |u: &[f64]| u.iter().all(|f| f.abs() <= bound);
+        let within_checked = |acc: &[f64]| {
+            within(&acc[DEMAND_END..VELOCITY_AT]) && within(&acc[DEMAND_NODES..CHECKED])
+        };
         let mut z = [0.0; AUGMENTED];
         z[..8].copy_from_slice(mech);
         z[WK..WK + WK_STATES].copy_from_slice(wk_state);
@@ -1263,7 +1278,7 @@ impl ExactStepper {
                     }
                     for _ in 0..key.2 {
                         let acc = combine::<WITH_COSTATE, AUGMENTED, FUSED>(&d.fused, &z, self.fma);
-                        if !within(&acc[DEMAND_AT..CHECKED]) {
+                        if !within_checked(&acc) {
                             return None;
                         }
                         d.advance(&acc, &mut z, &mut sums);

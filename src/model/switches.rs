@@ -498,18 +498,22 @@ impl Discretisation {
             if !switching.clear(&demand, &velocity, &margin) {
                 return None;
             }
-            let acc = if carried {
-                combine::<FUSED, AUGMENTED, FUSED>(&self.fused, z, fma)
+            let (full, base);
+            let acc: &[f64] = if carried {
+                full = combine::<FUSED, AUGMENTED, FUSED>(&self.fused, z, fma);
+                &full
             } else {
-                // The costate's rows are 0 on these columns: they add nothing.
-                combine_base::<FUSED>(&self.fused, z, inputs, fma)
+                // Without a costate its rows would only add 0 to it, and the nodes' demands
+                // are the self-tuning law's.
+                base = combine_base::<SWITCHED>(&self.fused, z, inputs, fma);
+                &base
             };
-            demand = [acc[DEMAND_AT + 10], acc[DEMAND_AT + 11]];
+            demand = [acc[DEMAND_END], acc[DEMAND_END + 1]];
             velocity = [acc[VELOCITY_AT], acc[VELOCITY_AT + 1]];
             if !switching.clear(&demand, &velocity, &margin) {
                 return None;
             }
-            self.advance(&acc, z, sums);
+            self.advance(acc, z, sums);
         }
         Some(())
     }
