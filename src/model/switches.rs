@@ -396,11 +396,17 @@ fn leaving_zero(series: &Series, switching: &mut Switching, fresh: &mut [bool; 6
     changed
 }
 
-/// The margins `bend`·|z| (see [`switching_margins`]), the bound's columns read in place.
+/// The margins `bend`·|z| (see [`switching_margins`]), the bound's columns read in place, over
+/// the first `columns` entries of z (the rest 0: the inputs on a level road, the costate with
+/// nothing in the preview).
 #[inline(always)]
-pub(super) fn bending_margin(bend: &SMatrix<f64, 6, AUGMENTED>, z: &[f64; AUGMENTED]) -> [f64; 6] {
+pub(super) fn bending_margin(
+    bend: &SMatrix<f64, 6, AUGMENTED>,
+    z: &[f64; AUGMENTED],
+    columns: usize,
+) -> [f64; 6] {
     let mut margin = [0.0; 6];
-    for (column, zj) in bend.as_slice().chunks_exact(6).zip(z) {
+    for (column, zj) in bend.as_slice().chunks_exact(6).zip(&z[..columns]) {
         let size = zj.abs();
         for (m, b) in margin.iter_mut().zip(column) {
             *m += b * size;
@@ -494,7 +500,12 @@ impl Discretisation {
         let carried = !all_zero(&z[COSTATE..]);
         let (mut demand, mut velocity) = start;
         for _ in 0..parts {
-            let margin = bending_margin(&self.bend, z);
+            let columns = match (carried, inputs) {
+                (true, _) => AUGMENTED,
+                (false, true) => BASE,
+                (false, false) => ROAD_HEIGHT,
+            };
+            let margin = bending_margin(&self.bend, z, columns);
             if !switching.clear(&demand, &velocity, &margin) {
                 return None;
             }
