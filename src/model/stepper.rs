@@ -98,9 +98,10 @@ type Transition = SMatrix<f64, AUGMENTED, AUGMENTED>;
 /// Rows of the fused propagation of one sub-interval, in the order that lets each law take a
 /// prefix: the moving states (mechanical and Wk) and z̈ and a_w at the 5 Gauss nodes (every
 /// law), the two demands and relative velocities at the sub-interval's end (the semi-active
-/// law's checks), the demands at the 5 nodes (the self-tuning law's), then the preview
-/// costate. A semi-active step without a costate combines 30 rows, not 48.
-const FUSED: usize = WITH_COSTATE;
+/// law's checks), the demands at the 5 nodes (the self-tuning law's), the preview costate,
+/// then the relative velocities at the 5 nodes (the semi-active law's second look, see
+/// [`switching_margins`]). A semi-active step without a costate combines 30 rows, not 58.
+const FUSED: usize = VELOCITY_NODES + 10;
 /// Where z̈ at the nodes starts in the fused rows (then a_w).
 const HEAVE_AT: usize = ROAD_HEIGHT;
 const WEIGHTED_AT: usize = HEAVE_AT + 5;
@@ -121,6 +122,8 @@ const COSTATE_AT: usize = DEMAND_NODES + 10;
 const CHECKED: usize = COSTATE_AT;
 /// The rows a law with a force to check and a costate needs end here.
 const WITH_COSTATE: usize = COSTATE_AT + 8;
+/// The relative velocities [front, rear] at the 5 nodes, m/s.
+const VELOCITY_NODES: usize = WITH_COSTATE;
 
 /// The fused rows, column by column: a sub-interval is then the sum of the columns scaled by
 /// the state's entries, which vectorises (the SSE2 path skips the entries that are 0: the
@@ -723,15 +726,20 @@ fn rows_times<const R: usize>(
     rows * Augmented::from(*z)
 }
 
+/// Longest gap between two checked points of a sub-interval, as a fraction of it: its start,
+/// the 5 Gauss nodes and its end (nodes 2–3 and 3–4 are 0.269 apart).
+pub(super) const CHECK_GAP: f64 = 0.27;
+
 /// The bending bound of the switching functions s = S·z over a sub-interval of `length` s: a
 /// function with the same sign and |s| > M at its two ends cannot reach 0 between them if
 /// M ≥ max|s̈|·length²/8. s̈ = S·F²·e^{Fτ}·z0, so |s̈| ≤ Σ_j |(S·F²·e^{Fτ})_j|·|z0_j|; the row
 /// maxima are taken at the start, the 5 Gauss nodes and the end (`bending`: S·F²·e^{Fτ} at
 /// each) and doubled for the stretches between them (the rows are sums of the car's modes
-/// and vary by far less than 2× over the 0.27 of a sub-interval between two of them). Checking
-/// only the ends, with this margin, cost 127 fewer instructions a semi-active step than
-/// checking the nodes too with a margin for the nodes' gaps (the rows of the nodes' relative
-/// velocities are gone and the margins are rarely the tighter test).
+/// and vary by far less than 2× over the 0.27 of a sub-interval between two of them). A step
+/// checks the ends only, with this margin; where that is too tight to call, it looks again at
+/// the 5 nodes with the margin of their gaps, CHECK_GAP² of it, before it takes the Taylor
+/// series (the ends alone cost 127 fewer instructions a step than the nodes at every step; the
+/// second look spares most of the series the ends' wider margin would ask for).
 fn switching_margins<'a>(
     bending: impl Iterator<Item = &'a SMatrix<f64, 6, AUGMENTED>>,
     length: f64,
@@ -972,6 +980,8 @@ impl Discretisation {
                 if i < 5 {
                     column[DEMAND_NODES + 2 * i] = rows[(2, j)];
                     column[DEMAND_NODES + 2 * i + 1] = rows[(3, j)];
+                    column[VELOCITY_NODES + 2 * i] = rows[(4, j)];
+                    column[VELOCITY_NODES + 2 * i + 1] = rows[(5, j)];
                 } else {
                     column[DEMAND_END] = rows[(2, j)];
                     column[DEMAND_END + 1] = rows[(3, j)];

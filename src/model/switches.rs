@@ -483,8 +483,9 @@ impl Discretisation {
     /// Moves `z` over `parts` sub-intervals under the semi-active law whose checks
     /// `switching` holds, from the demands and relative velocities `start` at z: the switching
     /// functions must keep their signs, clear of 0 by the bending margin, at both ends of each
-    /// sub-interval (the fused rows give d and v at its end). None (z then half-way) where a
-    /// check fails.
+    /// sub-interval (the fused rows give d and v at its end), or else at its start, its 5
+    /// nodes and its end with the nodes' gaps' margin. None (z then half-way) where a check
+    /// fails.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     pub(super) fn propagate_switching(
@@ -506,12 +507,10 @@ impl Discretisation {
                 (false, false) => ROAD_HEIGHT,
             };
             let margin = bending_margin(&self.bend, z, columns);
-            if !switching.clear(&demand, &velocity, &margin) {
-                return None;
-            }
+            let start_clear = switching.clear(&demand, &velocity, &margin);
             let (full, base);
-            let acc: &[f64] = if carried {
-                full = combine::<FUSED, AUGMENTED, FUSED>(&self.fused, z, fma);
+            let mut acc: &[f64] = if carried {
+                full = combine::<WITH_COSTATE, AUGMENTED, FUSED>(&self.fused, z, fma);
                 &full
             } else {
                 // Without a costate its rows would only add 0 to it, and the nodes' demands
@@ -519,11 +518,30 @@ impl Discretisation {
                 base = combine_base::<SWITCHED>(&self.fused, z, inputs, fma);
                 &base
             };
-            demand = [acc[DEMAND_END], acc[DEMAND_END + 1]];
-            velocity = [acc[VELOCITY_AT], acc[VELOCITY_AT + 1]];
-            if !switching.clear(&demand, &velocity, &margin) {
-                return None;
+            let end = (
+                [acc[DEMAND_END], acc[DEMAND_END + 1]],
+                [acc[VELOCITY_AT], acc[VELOCITY_AT + 1]],
+            );
+            let nodes;
+            if !(start_clear && switching.clear(&end.0, &end.1, &margin)) {
+                // Too tight to call from the ends: the nodes too, each gap with its margin.
+                let narrow = margin.map(|m| m * CHECK_GAP * CHECK_GAP);
+                nodes = if carried {
+                    combine::<FUSED, AUGMENTED, FUSED>(&self.fused, z, fma)
+                } else {
+                    combine_base::<FUSED>(&self.fused, z, inputs, fma)
+                };
+                let at = |i: usize| {
+                    let (d, v) = (DEMAND_NODES + 2 * i, VELOCITY_NODES + 2 * i);
+                    ([nodes[d], nodes[d + 1]], [nodes[v], nodes[v + 1]])
+                };
+                let clear = |(d, v): ([f64; 2], [f64; 2])| switching.clear(&d, &v, &narrow);
+                if !(clear((demand, velocity)) && (0..5).all(|i| clear(at(i))) && clear(end)) {
+                    return None;
+                }
+                acc = &nodes;
             }
+            (demand, velocity) = end;
             self.advance(acc, z, sums);
         }
         Some(())
