@@ -29,7 +29,8 @@
 //! at the step start gives the law of the step, cached per pair in a few slots, and a
 //! sub-interval (or piece of road) is kept if the switching functions v_i, d_i + c_min·v_i and
 //! d_i + c_max·v_i (linear in the state: the fused rows give d and v) keep their signs, clear
-//! of 0 by a bending margin, at every checked point. Where one changes sign, the stretch is
+//! of 0 by a bending margin, at the two ends of each sub-interval (where that is too tight to
+//! call, at its 5 Gauss nodes too, with their gaps' margin). Where one changes sign, the stretch is
 //! redone on its Taylor series and the switch located on it (module `switches`): the state there,
 //! the pair flipped, the rest of the step under the new pair.
 //!
@@ -400,8 +401,8 @@ struct Discretisation {
     generator: Generator,
     /// Rows giving the checked signals ([`Checks`]) at a sub-interval's start.
     check: Checks,
-    /// Bound on the bending of each switching function between two checked points, per unit
-    /// of |z_j| at the sub-interval's start (see [`switching_margins`]).
+    /// Bound on the bending of each switching function between the two ends of a
+    /// sub-interval, per unit of |z_j| at its start (see [`switching_margins`]).
     bend: SMatrix<f64, 6, AUGMENTED>,
     weights: [f64; 5],
 }
