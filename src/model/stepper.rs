@@ -727,6 +727,13 @@ fn rows_times<const R: usize>(
     rows * Augmented::from(*z)
 }
 
+/// Whether the self-tuning law's demands in the fused rows `acc` (at the 5 nodes and the
+/// end) stay within `bound` (N).
+fn demands_within(acc: &[f64], bound: f64) -> bool {
+    let within = |u: &[f64]| u.iter().all(|f| f.abs() <= bound);
+    within(&acc[DEMAND_END..VELOCITY_AT]) && within(&acc[DEMAND_NODES..CHECKED])
+}
+
 /// Longest gap between two checked points of a sub-interval, as a fraction of it: its start,
 /// the 5 Gauss nodes and its end (nodes 2–3 and 3–4 are 0.269 apart).
 pub(super) const CHECK_GAP: f64 = 0.27;
@@ -977,8 +984,6 @@ impl Discretisation {
                 if i < 5 {
                     column[HEAVE_AT + i] = rows[(0, j)];
                     column[WEIGHTED_AT + i] = rows[(1, j)];
-                }
-                if i < 5 {
                     column[DEMAND_NODES + 2 * i] = rows[(2, j)];
                     column[DEMAND_NODES + 2 * i + 1] = rows[(3, j)];
                     column[VELOCITY_NODES + 2 * i] = rows[(4, j)];
@@ -1091,9 +1096,6 @@ impl ExactStepper {
         let d = &self.slots[slot];
         let parts = d.key.map_or(1, |k| k.2);
         let within = |u: &[f64]| u.iter().all(|f| f.abs() <= bound);
-        let within_checked = |acc: &[f64]| {
-            within(&acc[DEMAND_END..VELOCITY_AT]) && within(&acc[DEMAND_NODES..CHECKED])
-        };
         let mut sums = [0.0; 3];
         let carried = !all_zero(costate);
         match law {
@@ -1107,13 +1109,13 @@ impl ExactStepper {
                     // The demands at the nodes and at the end; the end is the next start.
                     if carried {
                         let acc = combine::<WITH_COSTATE, AUGMENTED, FUSED>(&d.fused, &z, self.fma);
-                        if !within_checked(&acc) {
+                        if !demands_within(&acc, bound) {
                             return None;
                         }
                         d.advance(&acc, &mut z, &mut sums);
                     } else {
                         let acc = combine_base::<CHECKED>(&d.fused, &z, inputs, self.fma);
-                        if !within_checked(&acc) {
+                        if !demands_within(&acc, bound) {
                             return None;
                         }
                         d.advance(&acc, &mut z, &mut sums);
@@ -1192,9 +1194,6 @@ impl ExactStepper {
         let mut law = law;
         let mut switching = None;
         let within = |u: &[f64]| u.iter().all(|f| f.abs() <= bound);
-        let within_checked = |acc: &[f64]| {
-            within(&acc[DEMAND_END..VELOCITY_AT]) && within(&acc[DEMAND_NODES..CHECKED])
-        };
         let mut z = [0.0; AUGMENTED];
         z[..8].copy_from_slice(mech);
         z[WK..WK + WK_STATES].copy_from_slice(wk_state);
@@ -1289,7 +1288,7 @@ impl ExactStepper {
                     }
                     for _ in 0..key.2 {
                         let acc = combine::<WITH_COSTATE, AUGMENTED, FUSED>(&d.fused, &z, self.fma);
-                        if !within_checked(&acc) {
+                        if !demands_within(&acc, bound) {
                             return None;
                         }
                         d.advance(&acc, &mut z, &mut sums);

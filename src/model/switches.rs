@@ -500,12 +500,12 @@ impl Discretisation {
     ) -> Option<()> {
         let carried = !all_zero(&z[COSTATE..]);
         let (mut demand, mut velocity) = start;
+        let columns = match (carried, inputs) {
+            (true, _) => AUGMENTED,
+            (false, true) => BASE,
+            (false, false) => ROAD_HEIGHT,
+        };
         for _ in 0..parts {
-            let columns = match (carried, inputs) {
-                (true, _) => AUGMENTED,
-                (false, true) => BASE,
-                (false, false) => ROAD_HEIGHT,
-            };
             let margin = bending_margin(&self.bend, z, columns);
             let start_clear = switching.clear(&demand, &velocity, &margin);
             let (full, base);
