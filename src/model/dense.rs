@@ -30,21 +30,31 @@ fn mul_fma<const R: usize, const K: usize, const C: usize>(
 
 /// Column j of a·b as Σ_k b_kj·(column k of a), skipping b_kj = 0; fused multiply-adds with
 /// `FMA` (a library call without the instruction: the portable path multiplies and adds).
+/// Each column is summed in a local array (registers at these sizes) and written once: no
+/// zeroed output to load and store at every k.
 #[inline(always)]
 fn product<const FMA: bool, const R: usize, const K: usize, const C: usize>(
     a: &SMatrix<f64, R, K>,
     b: &SMatrix<f64, K, C>,
 ) -> SMatrix<f64, R, C> {
-    let mut out = SMatrix::<f64, R, C>::zeros();
     let columns = a.as_slice();
-    for (j, column) in out.as_mut_slice().chunks_exact_mut(R).enumerate() {
+    let mut out = std::mem::MaybeUninit::<[[f64; R]; C]>::uninit();
+    // SAFETY: MaybeUninit<[f64; R]> has the layout of [f64; R], so the uninitialised array is
+    // C uninitialised columns; each is written below before `assume_init`.
+    let slots = unsafe {
+        &mut *out
+            .as_mut_ptr()
+            .cast::<[std::mem::MaybeUninit<[f64; R]>; C]>()
+    };
+    for (j, column) in slots.iter_mut().enumerate() {
+        let mut sum = [0.0; R];
         for k in 0..K {
             let bkj = b[(k, j)];
             if bkj == 0.0 {
                 continue;
             }
             let ak = &columns[k * R..(k + 1) * R];
-            for (o, &x) in column.iter_mut().zip(ak) {
+            for (o, &x) in sum.iter_mut().zip(ak) {
                 *o = if FMA {
                     x.mul_add(bkj, *o)
                 } else {
@@ -52,15 +62,18 @@ fn product<const FMA: bool, const R: usize, const K: usize, const C: usize>(
                 };
             }
         }
+        column.write(sum);
     }
-    out
+    // SAFETY: all C columns were written.
+    SMatrix::from_array_storage(nalgebra::ArrayStorage(unsafe { out.assume_init() }))
 }
 
 /// x with a·x = b, by Gaussian elimination with partial pivoting (column updates, AVX2 and
-/// FMA where the CPU has them); None where a pivot is 0 or the result not finite.
+/// FMA where the CPU has them); None where a pivot is 0 or the result not finite. Both are
+/// taken by value and worked on in place (no copies of them).
 pub fn solve<const N: usize, const C: usize>(
-    a: &SMatrix<f64, N, N>,
-    b: &SMatrix<f64, N, C>,
+    a: SMatrix<f64, N, N>,
+    b: SMatrix<f64, N, C>,
 ) -> Option<SMatrix<f64, N, C>> {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
@@ -74,8 +87,8 @@ pub fn solve<const N: usize, const C: usize>(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn solve_fma<const N: usize, const C: usize>(
-    a: &SMatrix<f64, N, N>,
-    b: &SMatrix<f64, N, C>,
+    a: SMatrix<f64, N, N>,
+    b: SMatrix<f64, N, C>,
 ) -> Option<SMatrix<f64, N, C>> {
     elimination::<true, N, C>(a, b)
 }
@@ -95,11 +108,9 @@ fn subtract<const FMA: bool>(column: &mut [f64], factor: &[f64], scale: f64) {
 /// The body of [`solve`].
 #[inline(always)]
 fn elimination<const FMA: bool, const N: usize, const C: usize>(
-    a: &SMatrix<f64, N, N>,
-    b: &SMatrix<f64, N, C>,
+    mut a: SMatrix<f64, N, N>,
+    mut x: SMatrix<f64, N, C>,
 ) -> Option<SMatrix<f64, N, C>> {
-    let mut a = *a;
-    let mut x = *b;
     for k in 0..N {
         let pivot = (k..N).max_by(|&i, &j| a[(i, k)].abs().total_cmp(&a[(j, k)].abs()))?;
         if a[(pivot, k)] == 0.0 {
@@ -178,12 +189,12 @@ mod tests {
             (i as f64 + 1.0) * if j == 0 { 1.0 } else { -0.5 }
         });
         let b = a * x;
-        for solved in [solve(&a, &b), elimination::<false, 4, 2>(&a, &b)] {
+        for solved in [solve(a, b), elimination::<false, 4, 2>(a, b)] {
             let solved = solved.expect("a regular system");
             assert!((solved - x).amax() <= 1e-14 * x.amax(), "{solved} vs {x}");
         }
         let mut singular = a;
         singular.set_column(2, &SMatrix::<f64, 4, 1>::zeros());
-        assert!(solve(&singular, &b).is_none());
+        assert!(solve(singular, b).is_none());
     }
 }

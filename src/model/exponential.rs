@@ -76,8 +76,7 @@ const THETA_13: f64 = 5.371920351148152;
 
 /// The diagonal D (powers of 2) with D⁻¹·A·D balanced (Parlett and Reinsch: each state's row
 /// and column of off-diagonal entries of similar 1-norm), and that balanced matrix.
-fn balance<const N: usize>(a: &SMatrix<f64, N, N>) -> (SMatrix<f64, N, N>, [f64; N]) {
-    let mut b = *a;
+fn balance<const N: usize>(b: &mut SMatrix<f64, N, N>) -> [f64; N] {
     let mut d = [1.0; N];
     for _ in 0..SWEEPS {
         let mut done = true;
@@ -118,7 +117,14 @@ fn balance<const N: usize>(a: &SMatrix<f64, N, N>) -> (SMatrix<f64, N, N>, [f64;
             break;
         }
     }
-    (b, d)
+    d
+}
+
+/// `y` ← a·`x` + b·`y`, in place.
+fn add_scaled<const N: usize>(y: &mut SMatrix<f64, N, N>, a: f64, x: &SMatrix<f64, N, N>, b: f64) {
+    for (yi, xi) in y.as_mut_slice().iter_mut().zip(x.as_slice()) {
+        *yi = a * xi + b * *yi;
+    }
 }
 
 /// The largest column 1-norm of `a`.
@@ -135,35 +141,41 @@ pub fn exp_minus_identity<const N: usize>(a: &SMatrix<f64, N, N>) -> Option<SMat
 where
     Const<N>: DimMin<Const<N>, Output = Const<N>>,
 {
-    let (b, d) = balance(a);
+    // Worked on in place: each 32-state matrix is 8 kB, and every copy of one costs as much as
+    // a tenth of a product.
+    let mut b = *a;
+    let d = balance(&mut b);
     let norm = one_norm(&b);
     // r(x) = (V − U)⁻¹(V + U) with U odd, V even; r − I = 2·(V − U)⁻¹·U has no I to cancel.
     let identity = SMatrix::<f64, N, N>::identity();
-    let (u, v, squarings) = match PADE_LOW.iter().find(|(_, theta)| norm <= *theta) {
+    let (mut u, mut v);
+    let mut squarings = 0;
+    match PADE_LOW.iter().find(|(_, theta)| norm <= *theta) {
         Some((c, _)) => {
             // Σ b_k·x^k split by parity, from the even powers x², x⁴, … up to x^{m−1}.
             let x2 = mul(&b, &b);
-            let (mut odd, mut even) = (identity * c[1], identity * c[0]);
+            let mut odd = identity * c[1];
+            v = identity * c[0];
             let mut power = x2;
             for k in (2..c.len()).step_by(2) {
                 if k > 2 {
                     power = mul(&power, &x2);
                 }
-                even += power * c[k];
+                add_scaled(&mut v, c[k], &power, 1.0);
                 if let Some(&ck) = c.get(k + 1) {
-                    odd += power * ck;
+                    add_scaled(&mut odd, ck, &power, 1.0);
                 }
             }
-            (mul(&b, &odd), even, 0)
+            u = mul(&b, &odd);
         }
         None => {
-            let squarings = (norm / THETA_13).log2().ceil().max(0.0) as i32;
+            squarings = (norm / THETA_13).log2().ceil().max(0.0) as i32;
             let x = b * 2f64.powi(-squarings);
             let x2 = mul(&x, &x);
             let x4 = mul(&x2, &x2);
             let x6 = mul(&x4, &x2);
             let c = &PADE_13;
-            let u = mul(
+            u = mul(
                 &x,
                 &(mul(&x6, &(x6 * c[13] + x4 * c[11] + x2 * c[9]))
                     + x6 * c[7]
@@ -171,20 +183,28 @@ where
                     + x2 * c[3]
                     + identity * c[1]),
             );
-            let v = mul(&x6, &(x6 * c[12] + x4 * c[10] + x2 * c[8]))
+            v = mul(&x6, &(x6 * c[12] + x4 * c[10] + x2 * c[8]))
                 + x6 * c[6]
                 + x4 * c[4]
                 + x2 * c[2]
                 + identity * c[0];
-            (u, v, squarings)
         }
-    };
-    let mut e = solve(&(v - u), &(u * 2.0))?;
+    }
+    // V − U and 2·U, in place.
+    v -= &u;
+    u *= 2.0;
+    let mut e = solve(v, u)?;
     for _ in 0..squarings {
         // e^{2X} − I = (e^X − I)² + 2·(e^X − I).
-        e = mul(&e, &e) + e * 2.0;
+        let square = mul(&e, &e);
+        add_scaled(&mut e, 1.0, &square, 2.0);
     }
-    Some(SMatrix::from_fn(|i, j| e[(i, j)] * d[i] / d[j]))
+    for (j, column) in e.as_mut_slice().chunks_exact_mut(N).enumerate() {
+        for (x, di) in column.iter_mut().zip(d) {
+            *x *= di / d[j];
+        }
+    }
+    Some(e)
 }
 
 #[cfg(test)]

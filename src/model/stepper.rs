@@ -598,23 +598,27 @@ fn generator(
 /// [`TAYLOR_TOLERANCE`] of every entry's largest term (τ ≤ 1 ms: see [`TAYLOR_LONGEST`] for the
 /// digits the growing terms cost, 2 at worst); 60 terms at most, far more than 1 ms needs.
 /// With `bending`, also their second derivatives c·F²·e^{Fτ_i} = Σ c·F^n·τ_i^{n−2}/(n−2)!
-/// from the same products (else zeros).
+/// from the same products (else `c`). Given `f_t` = Fᵀ and `c_t` = cᵀ, both handed to `emit`
+/// transposed (row r of the rows is column r), by reference: returned, the 7 points' 11 kB
+/// would be copied whole.
 #[inline(always)]
 fn rows_at<const R: usize, const N: usize, const P: usize>(
-    f: &SMatrix<f64, N, N>,
-    c: SMatrix<f64, R, N>,
+    f_t: &SMatrix<f64, N, N>,
+    c_t: &SMatrix<f64, N, R>,
     taus: &[f64; P],
     bending: bool,
-) -> ([SMatrix<f64, R, N>; P], [SMatrix<f64, R, N>; P]) {
+    emit: impl FnOnce(&[SMatrix<f64, N, R>; P], &[SMatrix<f64, N, R>; P]),
+) {
     let longest = taus.iter().fold(0.0, |m: f64, t| m.max(*t));
-    if longest <= 0.0 {
-        return ([c; P], [SMatrix::zeros(); P]);
-    }
-    // Transposed, the rows are columns: Fᵀ·termᵀ runs down columns of N (see `dense`).
-    let f_t = f.transpose();
-    let mut term = c.transpose();
+    let mut term = *c_t;
     let mut sums = [term; P];
-    let mut second = [SMatrix::<f64, N, R>::zeros(); P];
+    // Each point's second derivative is assigned at n = 2 and summed after: no zeroed start.
+    let mut second = [term; P];
+    if longest <= 0.0 {
+        second = [SMatrix::zeros(); P];
+        emit(&sums, &second);
+        return;
+    }
     let ratios = taus.map(|t| t / longest);
     let mut powers = [1.0; P];
     // (τ_i/τ_max)^(n−2) from the term n = 2 on.
@@ -626,7 +630,8 @@ fn rows_at<const R: usize, const N: usize, const P: usize>(
         }
     };
     for n in 1..60 {
-        term = super::dense::mul(&f_t, &term);
+        // Transposed, the rows are columns: Fᵀ·termᵀ runs down columns of N (see `dense`).
+        term = super::dense::mul(f_t, &term);
         let scale = longest / n as f64;
         let mut going = false;
         for (t, l) in term.as_mut_slice().iter_mut().zip(largest.as_mut_slice()) {
@@ -642,7 +647,11 @@ fn rows_at<const R: usize, const N: usize, const P: usize>(
             // term = c·F^n·τ_max^n/n!: times n(n−1)/τ_max² it is c·F^n·τ_max^(n−2)/(n−2)!.
             let weight = (n * (n - 1)) as f64 / (longest * longest);
             for ((d2, lag), ratio) in second.iter_mut().zip(&mut lagged).zip(ratios) {
-                add(d2, &term, weight * *lag);
+                if n == 2 {
+                    *d2 = term * weight;
+                } else {
+                    add(d2, &term, weight * *lag);
+                }
                 *lag *= ratio;
             }
         }
@@ -650,14 +659,38 @@ fn rows_at<const R: usize, const N: usize, const P: usize>(
             break;
         }
     }
-    (sums.map(|s| s.transpose()), second.map(|s| s.transpose()))
+    emit(&sums, &second);
 }
 
-/// The `R`×`C` rows `r` as the leading block of 6 rows on the augmented state.
-fn widen<const R: usize, const C: usize>(r: &SMatrix<f64, R, C>) -> SMatrix<f64, 6, AUGMENTED> {
-    let mut out = SMatrix::<f64, 6, AUGMENTED>::zeros();
-    out.fixed_view_mut::<R, C>(0, 0).copy_from(r);
-    out
+/// Writes the rows at the 5 Gauss nodes and the end (`values[1..]`, transposed: z̈, a_w, the
+/// demands, the relative velocities, on the first `N` states; those a law has not 0) into the
+/// fused rows.
+#[inline(always)]
+fn set_node_rows<const N: usize, const R: usize>(
+    fused: &mut Fused,
+    values: &[SMatrix<f64, N, R>; 7],
+) {
+    for (j, column) in fused.iter_mut().enumerate() {
+        let at = |i: usize, r: usize| {
+            if j < N && r < R {
+                values[i][(j, r)]
+            } else {
+                0.0
+            }
+        };
+        for i in 0..5 {
+            column[HEAVE_AT + i] = at(i + 1, 0);
+            column[WEIGHTED_AT + i] = at(i + 1, 1);
+            column[DEMAND_NODES + 2 * i] = at(i + 1, 2);
+            column[DEMAND_NODES + 2 * i + 1] = at(i + 1, 3);
+            column[VELOCITY_NODES + 2 * i] = at(i + 1, 4);
+            column[VELOCITY_NODES + 2 * i + 1] = at(i + 1, 5);
+        }
+        column[DEMAND_END] = at(6, 2);
+        column[DEMAND_END + 1] = at(6, 3);
+        column[VELOCITY_AT] = at(6, 4);
+        column[VELOCITY_AT + 1] = at(6, 5);
+    }
 }
 
 /// e^{F·τ} − I of an F whose states from [`BASE`] on neither move nor move the others (their
@@ -748,15 +781,26 @@ pub(super) const CHECK_GAP: f64 = 0.27;
 /// the 5 nodes with the margin of their gaps, CHECK_GAP² of it, before it takes the Taylor
 /// series (the ends alone cost 127 fewer instructions a step than the nodes at every step; the
 /// second look spares most of the series the ends' wider margin would ask for).
-fn switching_margins<'a>(
-    bending: impl Iterator<Item = &'a SMatrix<f64, 6, AUGMENTED>>,
+fn switching_margins<const P: usize>(
+    second: &[SMatrix<f64, AUGMENTED, 6>; P],
+    c: [f64; 2],
     length: f64,
 ) -> SMatrix<f64, 6, AUGMENTED> {
     let mut bend = SMatrix::<f64, 6, AUGMENTED>::zeros();
-    for rows in bending {
-        bend = bend.zip_map(rows, |a, b| a.max(b.abs()));
+    let scale = 2.0 * length * length / 8.0;
+    for (j, column) in bend.as_mut_slice().chunks_exact_mut(6).enumerate() {
+        for rows in second {
+            // The rows' order in the build: z̈, a_w, d1, d2, v1, v2.
+            let (d, v) = ([rows[(j, 2)], rows[(j, 3)]], [rows[(j, 4)], rows[(j, 5)]]);
+            for (m, s) in column.iter_mut().zip(Switching::values(c, &d, &v)) {
+                *m = m.max(s.abs());
+            }
+        }
+        for m in column.iter_mut() {
+            *m *= scale;
+        }
     }
-    bend * (2.0 * length * length / 8.0)
+    bend
 }
 
 /// Where a Taylor piece's signals are checked, as fractions θ of the piece: its start, the
@@ -962,38 +1006,34 @@ impl Discretisation {
         for (t, x) in taus[1..6].iter_mut().zip(GAUSS_NODES) {
             *t = 0.5 * sub * (1.0 + x);
         }
-        let mut rows = SMatrix::<f64, 6, AUGMENTED>::zeros();
-        rows.set_row(0, &heave.transpose());
-        rows.set_row(1, &weighted.transpose());
-        rows.fixed_rows_mut::<4>(2).copy_from(&check);
-        let (values, second) = match law {
+        // The rows transposed, as the series takes them: z̈, a_w, d1, d2, v1, v2.
+        let mut rows = SMatrix::<f64, AUGMENTED, 6>::zeros();
+        rows.set_column(0, &heave);
+        rows.set_column(1, &weighted);
+        rows.fixed_columns_mut::<4>(2).copy_from(&check.transpose());
+        let f_t = f.transpose();
+        let fused = &mut d.fused;
+        d.bend = SMatrix::zeros();
+        match law {
             LinearLaw::Passive => {
-                let head = rows.fixed_view::<4, BASE>(0, 0).into_owned();
-                let f_head = f.fixed_view::<BASE, BASE>(0, 0).into_owned();
-                let (values, _) = rows_at(&f_head, head, &taus, false);
-                (values.map(|r| widen(&r)), [SMatrix::zeros(); 7])
+                let head = rows.fixed_view::<BASE, 4>(0, 0).into_owned();
+                let f_head = f_t.fixed_view::<BASE, BASE>(0, 0).into_owned();
+                rows_at(&f_head, &head, &taus, false, |values, _| {
+                    set_node_rows(fused, values)
+                });
             }
             LinearLaw::Feedback(_) => {
-                let (values, _) = rows_at(&f, rows.fixed_rows::<4>(0).into_owned(), &taus, false);
-                (values.map(|r| widen(&r)), [SMatrix::zeros(); 7])
+                let head = rows.fixed_columns::<4>(0).into_owned();
+                rows_at(&f_t, &head, &taus, false, |values, _| {
+                    set_node_rows(fused, values)
+                });
             }
-            LinearLaw::SemiActive(..) => rows_at(&f, rows, &taus, true),
-        };
-        for (i, rows) in values[1..].iter().enumerate() {
-            for (j, column) in d.fused.iter_mut().enumerate() {
-                if i < 5 {
-                    column[HEAVE_AT + i] = rows[(0, j)];
-                    column[WEIGHTED_AT + i] = rows[(1, j)];
-                    column[DEMAND_NODES + 2 * i] = rows[(2, j)];
-                    column[DEMAND_NODES + 2 * i + 1] = rows[(3, j)];
-                    column[VELOCITY_NODES + 2 * i] = rows[(4, j)];
-                    column[VELOCITY_NODES + 2 * i + 1] = rows[(5, j)];
-                } else {
-                    column[DEMAND_END] = rows[(2, j)];
-                    column[DEMAND_END + 1] = rows[(3, j)];
-                    column[VELOCITY_AT] = rows[(4, j)];
-                    column[VELOCITY_AT + 1] = rows[(5, j)];
-                }
+            LinearLaw::SemiActive(_, c, _) => {
+                let bend = &mut d.bend;
+                rows_at(&f_t, &rows, &taus, true, |values, second| {
+                    set_node_rows(fused, values);
+                    *bend = switching_margins(second, c, sub);
+                });
             }
         }
         for (w, g) in d.weights.iter_mut().zip(GAUSS_WEIGHTS) {
@@ -1007,23 +1047,6 @@ impl Discretisation {
                 column[COSTATE_AT + i] = increment[(COSTATE + i, j)];
             }
         }
-        d.bend = match law {
-            LinearLaw::SemiActive(_, c, _) => {
-                // S·F²·e^{Fτ} of s = [v, d + c_min·v, d + c_max·v] at the seven points.
-                let bending = second.map(|r| {
-                    let (demand, velocity) = (r.fixed_rows::<2>(2), r.fixed_rows::<2>(4));
-                    let mut s = SMatrix::<f64, 6, AUGMENTED>::zeros();
-                    s.fixed_rows_mut::<2>(0).copy_from(&velocity);
-                    s.fixed_rows_mut::<2>(2)
-                        .copy_from(&(demand + velocity * c[0]));
-                    s.fixed_rows_mut::<2>(4)
-                        .copy_from(&(demand + velocity * c[1]));
-                    s
-                });
-                switching_margins(bending.iter(), sub)
-            }
-            _ => SMatrix::zeros(),
-        };
         d.key = Some(key);
     }
 }
