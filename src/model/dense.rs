@@ -46,14 +46,12 @@ fn product<const FMA: bool, const R: usize, const K: usize, const C: usize>(
             .as_mut_ptr()
             .cast::<[std::mem::MaybeUninit<[f64; R]>; C]>()
     };
-    for (j, column) in slots.iter_mut().enumerate() {
+    for (column, bj) in slots.iter_mut().zip(b.as_slice().chunks_exact(K)) {
         let mut sum = [0.0; R];
-        for k in 0..K {
-            let bkj = b[(k, j)];
+        for (ak, &bkj) in columns.chunks_exact(R).zip(bj) {
             if bkj == 0.0 {
                 continue;
             }
-            let ak = &columns[k * R..(k + 1) * R];
             for (o, &x) in sum.iter_mut().zip(ak) {
                 *o = if FMA {
                     x.mul_add(bkj, *o)
@@ -112,17 +110,29 @@ fn elimination<const FMA: bool, const N: usize, const C: usize>(
     mut x: SMatrix<f64, N, C>,
 ) -> Option<SMatrix<f64, N, C>> {
     for k in 0..N {
-        let pivot = (k..N).max_by(|&i, &j| a[(i, k)].abs().total_cmp(&a[(j, k)].abs()))?;
-        if a[(pivot, k)] == 0.0 {
+        let entries = a.as_mut_slice();
+        // The last of the largest |a_ik|, i ≥ k (as `max_by` would pick it).
+        let column = &entries[k * N..(k + 1) * N];
+        let (mut pivot, mut largest) = (k, column[k].abs());
+        for (i, v) in column.iter().enumerate().skip(k + 1) {
+            if v.abs() >= largest {
+                (pivot, largest) = (i, v.abs());
+            }
+        }
+        if column[pivot] == 0.0 {
             return None;
         }
         if pivot != k {
-            a.swap_rows(k, pivot);
-            x.swap_rows(k, pivot);
+            // The columns left of k hold multipliers no later step reads: left as they are.
+            for column in entries[k * N..].chunks_exact_mut(N) {
+                column.swap(k, pivot);
+            }
+            for column in x.as_mut_slice().chunks_exact_mut(N) {
+                column.swap(k, pivot);
+            }
         }
         // Column k below the pivot becomes the multipliers l_ik = a_ik / a_kk.
-        let inverse = 1.0 / a[(k, k)];
-        let entries = a.as_mut_slice();
+        let inverse = 1.0 / entries[k * N + k];
         for v in &mut entries[k * N + k + 1..(k + 1) * N] {
             *v *= inverse;
         }
@@ -152,7 +162,11 @@ fn elimination<const FMA: bool, const N: usize, const C: usize>(
             }
         }
     }
-    x.iter().all(|v| v.is_finite()).then_some(x)
+    // A fold, not `all`: no early exit, so it vectorises.
+    x.as_slice()
+        .iter()
+        .fold(true, |finite, v| finite & v.is_finite())
+        .then_some(x)
 }
 
 #[cfg(test)]
