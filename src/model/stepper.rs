@@ -132,21 +132,40 @@ const VELOCITY_NODES: usize = WITH_COSTATE;
 /// branch per column costs more than the 4-wide work it saves).
 type Fused = [[f64; FUSED]; AUGMENTED];
 
-/// Rows of the Taylor generator ([`Discretisation::generator`]): F on the states without the
-/// costate, the z̈ and a_w rows, the two demands, then F on the costate.
-const TAYLOR_HEAVE: usize = BASE;
-const TAYLOR_WEIGHTED: usize = BASE + 1;
-const TAYLOR_DEMAND: usize = BASE + 2;
-const TAYLOR_COSTATE: usize = BASE + 4;
-/// The generator rows a passive piece needs, and those of a piece with the costate.
+/// Rows of the Taylor generator ([`Discretisation::generator`]), in the order that lets a
+/// series take a prefix from its second term on: F on the moving states (mechanical and Wk),
+/// the z̈ and a_w rows, the two demands, the two relative velocities, F on the costate, then
+/// F on the inputs. The inputs are affine in time, so their rows give the second term's
+/// input part only, from the first; later terms' input parts are 0 (a semi-active series
+/// without the costate then combines 22 rows, not 38).
+const TAYLOR_HEAVE: usize = ROAD_HEIGHT;
+const TAYLOR_WEIGHTED: usize = TAYLOR_HEAVE + 1;
+const TAYLOR_DEMAND: usize = TAYLOR_HEAVE + 2;
+/// The relative velocities' rows: only a semi-active piece reads them.
+const TAYLOR_VELOCITY: usize = TAYLOR_DEMAND + 2;
+const TAYLOR_COSTATE: usize = TAYLOR_VELOCITY + 2;
+const TAYLOR_INPUTS: usize = TAYLOR_COSTATE + 8;
+/// The generator rows a passive piece needs after its first term, those of a semi-active
+/// piece without the costate, and those of a piece with it.
 const TAYLOR_PASSIVE: usize = TAYLOR_DEMAND;
-const TAYLOR_ROWS: usize = TAYLOR_COSTATE + 8;
-/// The relative velocities' rows, after the costate: only a semi-active piece reads them.
-const TAYLOR_VELOCITY: usize = TAYLOR_ROWS;
-/// The generator rows a semi-active piece needs.
-const TAYLOR_SWITCHED: usize = TAYLOR_VELOCITY + 2;
+const TAYLOR_PLAIN: usize = TAYLOR_COSTATE;
+const TAYLOR_ROWS: usize = TAYLOR_INPUTS;
+/// All the generator's rows (a series' first term takes them all).
+const TAYLOR_ALL: usize = TAYLOR_INPUTS + 8;
 /// The generator's columns: F and its rows, as [`Fused`] holds a sub-interval's.
-type Generator = [[f64; TAYLOR_SWITCHED]; AUGMENTED];
+type Generator = [[f64; TAYLOR_ALL]; AUGMENTED];
+
+/// The first `R` generator rows applied to the first `C` entries of `term`, into the first
+/// `R` entries of `acc` (a series' terms take different prefixes into one buffer).
+#[inline(always)]
+fn combine_into<const R: usize, const C: usize>(
+    g: &Generator,
+    term: &[f64; AUGMENTED],
+    fma: bool,
+    acc: &mut [f64; TAYLOR_ALL],
+) {
+    acc[..R].copy_from_slice(&combine::<R, C, TAYLOR_ALL>(g, term, fma));
+}
 /// Most terms of a Taylor propagation; a piece whose series has not converged by then goes
 /// to RK4.
 const TAYLOR_TERMS: usize = 40;
@@ -418,7 +437,7 @@ impl Default for Discretisation {
             key: None,
             fused: [[0.0; FUSED]; AUGMENTED],
             sub: 0.0,
-            generator: [[0.0; TAYLOR_SWITCHED]; AUGMENTED],
+            generator: [[0.0; TAYLOR_ALL]; AUGMENTED],
             check: Checks::zeros(),
             bend: SMatrix::zeros(),
             weights: [0.0; 5],
@@ -983,18 +1002,19 @@ impl Discretisation {
         };
         d.sub = sub;
         for (j, column) in d.generator.iter_mut().enumerate() {
-            for i in 0..BASE {
+            for i in 0..ROAD_HEIGHT {
                 column[i] = f[(i, j)];
             }
             column[TAYLOR_HEAVE] = heave[j];
             column[TAYLOR_WEIGHTED] = weighted[j];
             column[TAYLOR_DEMAND] = check[(0, j)];
             column[TAYLOR_DEMAND + 1] = check[(1, j)];
-            for i in 0..8 {
-                column[TAYLOR_COSTATE + i] = f[(COSTATE + i, j)];
-            }
             column[TAYLOR_VELOCITY] = check[(2, j)];
             column[TAYLOR_VELOCITY + 1] = check[(3, j)];
+            for i in 0..8 {
+                column[TAYLOR_COSTATE + i] = f[(COSTATE + i, j)];
+                column[TAYLOR_INPUTS + i] = f[(ROAD_HEIGHT + i, j)];
+            }
         }
         d.check = check;
         // Only rows of e^{Fτ} are needed, c·e^{Fτ}, at the sub-interval's start, its five
@@ -1154,7 +1174,7 @@ impl ExactStepper {
                         let s = rows_times(&d.check, &z);
                         start = ([s[0], s[1]], [s[2], s[3]]);
                     }
-                    let (z0, sums0) = (z, sums);
+                    // One sub-interval: a failed check leaves z and sums as they were.
                     let exact = d.propagate_switching(
                         1, &mut z, &mut sums, start, &checks, inputs, self.fma,
                     );
@@ -1162,7 +1182,6 @@ impl ExactStepper {
                         // The law switches inside this sub-interval (or a check was too
                         // close to call): locate the switches, then go on under the new pair.
                         let sub = d.sub;
-                        (z, sums) = (z0, sums0);
                         let (end, more, next) =
                             self.across_switches(car, wk, k, checks, h, sub, speed, &z)?;
                         z = end;
@@ -1400,19 +1419,23 @@ impl ExactStepper {
         let mut demand = [[0.0; TAYLOR_TERMS]; 2];
         let with_costate = R > TAYLOR_COSTATE;
         let mut used = 0;
+        let mut acc = [0.0; TAYLOR_ALL];
         for n in 0..TAYLOR_TERMS {
             // From the third term on the inputs' part of a term is 0 (they are affine in
-            // time): a passive series skips their columns.
-            let acc = if n >= 2 && C == BASE {
-                combine::<R, ROAD_HEIGHT, TAYLOR_SWITCHED>(g, &term, self.fma)
+            // time): a passive series skips their columns. Only the first term needs the
+            // inputs' rows.
+            if n == 0 {
+                combine_into::<TAYLOR_ALL, C>(g, &term, self.fma, &mut acc);
+            } else if n >= 2 && C == BASE {
+                combine_into::<R, ROAD_HEIGHT>(g, &term, self.fma, &mut acc);
             } else {
-                combine::<R, C, TAYLOR_SWITCHED>(g, &term, self.fma)
-            };
+                combine_into::<R, C>(g, &term, self.fma, &mut acc);
+            }
             heave[n] = acc[TAYLOR_HEAVE];
             weighted[n] = acc[TAYLOR_WEIGHTED];
-            if let Some(d) = acc.get(TAYLOR_DEMAND..TAYLOR_DEMAND + 2) {
-                demand[0][n] = d[0];
-                demand[1][n] = d[1];
+            if R > TAYLOR_DEMAND {
+                demand[0][n] = acc[TAYLOR_DEMAND];
+                demand[1][n] = acc[TAYLOR_DEMAND + 1];
             }
             used = n + 1;
             let scale = length / (n + 1) as f64;
@@ -1429,13 +1452,16 @@ impl ExactStepper {
                 }
             };
             add(0..ROAD_HEIGHT, 0..ROAD_HEIGHT);
-            // The inputs' rates are 0 from the second term on; a passive series then leaves
-            // their (ignored) entries of `term` as they are.
-            if n == 0 || C != BASE {
-                add(ROAD_HEIGHT..BASE, ROAD_HEIGHT..BASE);
+            if n == 0 {
+                add(ROAD_HEIGHT..BASE, TAYLOR_INPUTS..TAYLOR_ALL);
             }
             if with_costate {
                 add(COSTATE..AUGMENTED, TAYLOR_COSTATE..TAYLOR_COSTATE + 8);
+            }
+            // The inputs' part is 0 from the third term on; a passive series leaves their
+            // (ignored) entries of `term` as they are.
+            if n > 0 && C != BASE {
+                term[ROAD_HEIGHT..BASE].fill(0.0);
             }
             let negligible = !going;
             if negligible {

@@ -95,15 +95,18 @@ pub(super) fn fill_series(
     let inputs = !all_zero(&z[ROAD_HEIGHT..BASE]);
     out.terms[0] = *z;
     let mut largest = z.map(f64::abs);
+    let mut acc = [0.0; TAYLOR_ALL];
     for n in 0..TAYLOR_TERMS {
         let term = &out.terms[n];
-        let acc: [f64; TAYLOR_SWITCHED] = if carried {
-            combine::<TAYLOR_SWITCHED, AUGMENTED, TAYLOR_SWITCHED>(g, term, fma)
-        } else if inputs && n < 2 {
-            combine::<TAYLOR_SWITCHED, BASE, TAYLOR_SWITCHED>(g, term, fma)
-        } else {
-            combine::<TAYLOR_SWITCHED, ROAD_HEIGHT, TAYLOR_SWITCHED>(g, term, fma)
-        };
+        // The first term takes every row (the inputs' give the second term's input part),
+        // the later ones the rows of the moving states and the signals (and the costate's).
+        match (n, carried) {
+            (0, true) => combine_into::<TAYLOR_ALL, AUGMENTED>(g, term, fma, &mut acc),
+            (0, false) => combine_into::<TAYLOR_ALL, BASE>(g, term, fma, &mut acc),
+            (_, true) => combine_into::<TAYLOR_ROWS, AUGMENTED>(g, term, fma, &mut acc),
+            (1, false) if inputs => combine_into::<TAYLOR_PLAIN, BASE>(g, term, fma, &mut acc),
+            _ => combine_into::<TAYLOR_PLAIN, ROAD_HEIGHT>(g, term, fma, &mut acc),
+        }
         out.heave[n] = acc[TAYLOR_HEAVE];
         out.weighted[n] = acc[TAYLOR_WEIGHTED];
         out.signals[0][n] = acc[TAYLOR_DEMAND];
@@ -122,11 +125,17 @@ pub(super) fn fill_series(
                 going |= t.abs() > TAYLOR_TOLERANCE * largest[i];
             }
         };
-        add(0..BASE, 0..BASE);
+        add(0..ROAD_HEIGHT, 0..ROAD_HEIGHT);
+        if n == 0 {
+            add(ROAD_HEIGHT..BASE, TAYLOR_INPUTS..TAYLOR_ALL);
+        }
         if carried {
             add(COSTATE..AUGMENTED, TAYLOR_COSTATE..TAYLOR_COSTATE + 8);
         } else {
             next[COSTATE..].fill(0.0);
+        }
+        if n > 0 {
+            next[ROAD_HEIGHT..BASE].fill(0.0);
         }
         if !going {
             out.used = n + 1;
@@ -484,8 +493,8 @@ impl Discretisation {
     /// `switching` holds, from the demands and relative velocities `start` at z: the switching
     /// functions must keep their signs, clear of 0 by the bending margin, at both ends of each
     /// sub-interval (the fused rows give d and v at its end), or else at its start, its 5
-    /// nodes and its end with the nodes' gaps' margin. None (z then half-way) where a check
-    /// fails.
+    /// nodes and its end with the nodes' gaps' margin. None where a check fails, z and `sums`
+    /// then as at the start of the sub-interval that failed (one sub-interval: untouched).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     pub(super) fn propagate_switching(
