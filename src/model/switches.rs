@@ -213,11 +213,24 @@ pub(super) fn horner(c: &[f64], theta: f64) -> f64 {
 
 /// Σ n(n−1)·|c_n|: a bound on |p''(θ)| over θ ∈ [0, 1] of the polynomial p = Σ c_n·θ^n.
 pub(super) fn bending_bound(c: &[f64]) -> f64 {
-    c.iter()
-        .enumerate()
-        .map(|(n, x)| (n * n.saturating_sub(1)) as f64 * x.abs())
-        .sum()
+    debug_assert!(
+        c.len() <= TAYLOR_TERMS,
+        "a series keeps at most TAYLOR_TERMS terms"
+    );
+    c.iter().zip(&BENDING).map(|(x, k)| k * x.abs()).sum()
 }
+
+/// n(n−1) for n = 0, 1, …: the factors of [`bending_bound`], worked out once (an integer
+/// product and its conversion per coefficient cost as much as the sum).
+const BENDING: [f64; TAYLOR_TERMS] = {
+    let mut k = [0.0; TAYLOR_TERMS];
+    let mut n = 2;
+    while n < TAYLOR_TERMS {
+        k[n] = (n * (n - 1)) as f64;
+        n += 1;
+    }
+    k
+};
 
 /// The region pair of the semi-active damper from the signs of its switching functions
 /// ([`Switching::values`]): −d/v < c_min where d + c_min·v has the sign of v, −d/v > c_max
