@@ -562,8 +562,30 @@ impl PreviewController {
     /// The preview feed-forward force [front, rear] (N) with the front wheel at road distance
     /// `front_position` (m); the rear wheel is one wheelbase behind.
     pub fn feedforward(&self, road: &Road, front_position: f64) -> [f64; 2] {
-        self.window_sums::<false>(road, front_position, None, &mut no_hints())
-            .0
+        self.past_the_rough(road, front_position, None)
+            .unwrap_or_else(|| {
+                self.window_sums::<false>(road, front_position, None, &mut no_hints())
+                    .0
+            })
+    }
+
+    /// The feed-forward where every window lies past the road's last slope change at the
+    /// blocks' build speed (`speed` None or that speed): each window sees one straight road
+    /// (most of a drive), summed as `block_sums` sums it, without its set-up. None elsewhere.
+    #[inline(always)]
+    fn past_the_rough(
+        &self,
+        road: &Road,
+        front_position: f64,
+        speed: Option<f64>,
+    ) -> Option<[f64; 2]> {
+        let (Some((_, key)), Some(_)) = (self.blocks.key, self.rows.as_deref()) else {
+            return None;
+        };
+        if key != road_key(road) || speed.is_some_and(|v| v != self.blocks.speed) {
+            return None;
+        }
+        self.blocks.past_the_rough(road, front_position)
     }
 
     /// [`feedforward`](Self::feedforward) at speed `speed` (m/s), which must lie within the
@@ -584,8 +606,11 @@ impl PreviewController {
         speed: f64,
         hints: &mut WindowHints,
     ) -> [f64; 2] {
-        self.window_sums::<false>(road, front_position, Some(speed), hints)
-            .0
+        self.past_the_rough(road, front_position, Some(speed))
+            .unwrap_or_else(|| {
+                self.window_sums::<false>(road, front_position, Some(speed), hints)
+                    .0
+            })
     }
 
     /// The feed-forward force (N) and its derivative with respect to `front_position` (N/m)
@@ -904,6 +929,35 @@ fn road_key(road: &Road) -> RoadKey {
 }
 
 impl BlockSums {
+    /// The feed-forward [front, rear] (N) with the front wheel at `front_position` (m) where
+    /// every window on the road lies past its last slope change; None elsewhere. The same
+    /// sums in the same order as [`PreviewController::block_sums`] at the build speed.
+    #[inline(always)]
+    fn past_the_rough(&self, road: &Road, front_position: f64) -> Option<[f64; 2]> {
+        let d = road.distances();
+        let (first, last) = (d[0], d[d.len() - 1]);
+        let mut u = [0.0; 2];
+        for ch in 0..2 {
+            let lo = front_position - self.offset[ch];
+            let hi = lo + self.window[ch];
+            if self.window[ch] <= 0.0 || hi <= first || lo >= last {
+                continue;
+            }
+            // Not `!(lo >= rough.1)`: a NaN position takes the full path, which zeroes it.
+            if !(lo >= self.rough.1 && lo.is_finite()) {
+                return None;
+            }
+            let s = self.straight.1;
+            if s != 0.0 {
+                let (k0, k1) = (self.window_start[ch], self.window_end[ch]);
+                for (ui, (k1, k0)) in u.iter_mut().zip(k1.iter().zip(&k0)) {
+                    *ui += s * (k1 - k0);
+                }
+            }
+        }
+        Some(u)
+    }
+
     /// Whether these sums serve `road` and `geometry` (preview distance and wheelbase, m, and
     /// the front-wheel range, m) at a build speed that `speed_ok` accepts.
     fn serve(
@@ -1707,6 +1761,50 @@ mod tests {
         );
         // As for the kernel table: 1e-9 of the peak; gradients agree as the cubics' slopes do.
         assert!(worst[0] < 1e-9 && worst[1] < 1e-6, "{worst:?}");
+    }
+
+    #[test]
+    fn past_the_last_slope_change_the_feed_forward_is_the_straight_roads() {
+        // A bump, a climb of 2 % and a level stretch to the table's end at 60 m: past the
+        // last slope change (30 m) both windows see one level road.
+        let (_, _, mut c) = design(VehicleParams::default(), LqrWeights::default());
+        let road = Road::parse(
+            "distance_m,height_m\n0,0\n1,0\n1.2,0.05\n1.4,0\n2,0\n30,0.56\n60,0.56\n",
+            "t",
+        )
+        .unwrap();
+        let v = 40.0 / 3.6;
+        c.set_preview_on(&road, v, 1.0, 2.7);
+        let (mut fast, mut peak) = (0, 0.0f64);
+        for i in 0..200 {
+            // From before the bump to past the table's end, both windows included.
+            let front = -1.0 + 0.33 * f64::from(i);
+            let u = c.feedforward(&road, front);
+            let full = c
+                .window_sums::<false>(&road, front, None, &mut no_hints())
+                .0;
+            // The shortcut sums what the block sums sum, in their order: to the last bit.
+            assert_eq!(u, full, "at {front} m");
+            fast += usize::from(c.past_the_rough(&road, front, None).is_some());
+            let exact = direct_feedforward(&c, &road, v, front);
+            for k in 0..2 {
+                peak = peak.max(exact[k].abs());
+                // As `block_sums_match_the_direct_sum`: 1e-9 of a feed-forward of 1 kN.
+                assert!(
+                    (u[k] - exact[k]).abs() <= 1e-6,
+                    "{front} m: {u:?} vs {exact:?}"
+                );
+            }
+        }
+        // From 32.7 m on (the rear window past the last change at 30 m) to 64.7 m: 97
+        // positions, and the one whose windows end before the table.
+        assert_eq!(fast, 98, "the straight-road path's positions");
+        assert!(
+            peak > 100.0,
+            "the bump and the climb have a feed-forward: {peak} N"
+        );
+        assert_eq!(c.past_the_rough(&road, f64::NAN, None), None);
+        assert_eq!(c.feedforward(&road, f64::NAN), [0.0; 2]);
     }
 
     #[test]
