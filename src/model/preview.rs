@@ -579,6 +579,13 @@ impl PreviewController {
         front_position: f64,
         speed: Option<f64>,
     ) -> Option<[f64; 2]> {
+        // The cheapest test first, so that a step on the rough part pays little for it: the
+        // rearmost window's start past the last slope change (a NaN position fails it too).
+        let b = &self.blocks;
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
+        if !(front_position - b.offset[0].max(b.offset[1]) >= b.rough.1) {
+            return None;
+        }
         let (Some((_, key)), Some(_)) = (self.blocks.key, self.rows.as_deref()) else {
             return None;
         };
@@ -1797,8 +1804,8 @@ mod tests {
             }
         }
         // From 32.7 m on (the rear window past the last change at 30 m) to 64.7 m: 97
-        // positions, and the one whose windows end before the table.
-        assert_eq!(fast, 98, "the straight-road path's positions");
+        // positions (past the table's end both windows add nothing).
+        assert_eq!(fast, 97, "the straight-road path's positions");
         assert!(
             peak > 100.0,
             "the bump and the climb have a feed-forward: {peak} N"
