@@ -131,23 +131,29 @@ fn elimination<const FMA: bool, const N: usize, const C: usize>(
                 column.swap(k, pivot);
             }
         }
-        // Column k below the pivot becomes the multipliers l_ik = a_ik / a_kk.
+        // Column k below the pivot becomes the multipliers l_ik = a_ik / a_kk, copied into a
+        // whole column of N with zeros at i ≤ k: the updates then run over whole columns, a
+        // fixed length the compiler unrolls, instead of N − k − 1 entries with a remainder
+        // loop each (a zero multiplier leaves its entry as it was).
         let inverse = 1.0 / entries[k * N + k];
-        for v in &mut entries[k * N + k + 1..(k + 1) * N] {
+        let mut multipliers = [0.0; N];
+        for (m, v) in multipliers[k + 1..]
+            .iter_mut()
+            .zip(&mut entries[k * N + k + 1..(k + 1) * N])
+        {
             *v *= inverse;
+            *m = *v;
         }
-        let (left, right) = entries.split_at_mut((k + 1) * N);
-        let multipliers = &left[k * N + k + 1..];
-        for column in right.chunks_exact_mut(N) {
+        for column in entries[(k + 1) * N..].chunks_exact_mut(N) {
             let pivot_row = column[k];
             if pivot_row != 0.0 {
-                subtract::<FMA>(&mut column[k + 1..], multipliers, pivot_row);
+                subtract::<FMA>(column, &multipliers, pivot_row);
             }
         }
         for column in x.as_mut_slice().chunks_exact_mut(N) {
             let pivot_row = column[k];
             if pivot_row != 0.0 {
-                subtract::<FMA>(&mut column[k + 1..], multipliers, pivot_row);
+                subtract::<FMA>(column, &multipliers, pivot_row);
             }
         }
     }
