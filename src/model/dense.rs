@@ -157,14 +157,21 @@ fn elimination<const FMA: bool, const N: usize, const C: usize>(
             }
         }
     }
-    // Back substitution with the upper triangle, column by column of it.
-    let entries = a.as_slice();
+    // Back substitution with the upper triangle, column by column of it: its columns above
+    // the diagonal padded with zeros to whole columns, for the same fixed-length updates.
+    let mut upper = a;
+    let entries = upper.as_mut_slice();
+    let mut diagonal = [0.0; N];
+    for (k, column) in entries.chunks_exact_mut(N).enumerate() {
+        diagonal[k] = column[k];
+        column[k..].fill(0.0);
+    }
     for column in x.as_mut_slice().chunks_exact_mut(N) {
         for k in (0..N).rev() {
-            let value = column[k] / entries[k * N + k];
+            let value = column[k] / diagonal[k];
             column[k] = value;
             if value != 0.0 {
-                subtract::<FMA>(&mut column[..k], &entries[k * N..k * N + k], value);
+                subtract::<FMA>(column, &entries[k * N..(k + 1) * N], value);
             }
         }
     }
