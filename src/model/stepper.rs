@@ -785,11 +785,15 @@ fn rows_times<const R: usize>(
     rows * Augmented::from(*z)
 }
 
+/// Whether every force in `u` (N) is within `bound` (N) in magnitude.
+fn within(u: &[f64], bound: f64) -> bool {
+    u.iter().all(|f| f.abs() <= bound)
+}
+
 /// Whether the self-tuning law's demands in the fused rows `acc` (at the 5 nodes and the
 /// end) stay within `bound` (N).
 fn demands_within(acc: &[f64], bound: f64) -> bool {
-    let within = |u: &[f64]| u.iter().all(|f| f.abs() <= bound);
-    within(&acc[DEMAND_END..VELOCITY_AT]) && within(&acc[DEMAND_NODES..CHECKED])
+    within(&acc[DEMAND_END..VELOCITY_AT], bound) && within(&acc[DEMAND_NODES..CHECKED], bound)
 }
 
 /// Longest gap between two checked points of a sub-interval, as a fraction of it: its start,
@@ -1144,14 +1148,13 @@ impl ExactStepper {
         let slot = self.prepare(car, wk, law, h, speed);
         let d = &self.slots[slot];
         let parts = d.key.map_or(1, |k| k.2);
-        let within = |u: &[f64]| u.iter().all(|f| f.abs() <= bound);
         let mut sums = [0.0; 3];
         let carried = !all_zero(costate);
         match law {
             LinearLaw::Passive => d.propagate(parts, &mut z, &mut sums, inputs, self.fma),
             LinearLaw::Feedback(_) => {
                 let start = d.check.fixed_rows::<2>(0) * Augmented::from(z);
-                if !within(start.as_slice()) {
+                if !within(start.as_slice(), bound) {
                     return None;
                 }
                 for _ in 0..parts {
@@ -1241,7 +1244,6 @@ impl ExactStepper {
         // function changes sign inside a piece.
         let mut law = law;
         let mut switching = None;
-        let within = |u: &[f64]| u.iter().all(|f| f.abs() <= bound);
         let mut z = [0.0; AUGMENTED];
         z[..8].copy_from_slice(mech);
         z[WK..WK + WK_STATES].copy_from_slice(wk_state);
@@ -1331,7 +1333,7 @@ impl ExactStepper {
                 (Some(slot), None) if checked => {
                     let d = &self.slots[slot];
                     let start = d.check.fixed_rows::<2>(0) * Augmented::from(z);
-                    if !within(start.as_slice()) {
+                    if !within(start.as_slice(), bound) {
                         return None;
                     }
                     for _ in 0..key.2 {
@@ -1355,7 +1357,7 @@ impl ExactStepper {
                         if checked {
                             let demands = self
                                 .taylor::<TAYLOR_ROWS, AUGMENTED>(slot, piece, &mut z, &mut sums)?;
-                            if !demands.iter().all(|d| within(d)) {
+                            if !demands.iter().all(|d| within(d, bound)) {
                                 return None;
                             }
                         } else {
