@@ -103,62 +103,47 @@ fn subtract<const FMA: bool>(column: &mut [f64], factor: &[f64], scale: f64) {
     }
 }
 
-/// The body of [`solve`].
+/// The leading block of the block upper-triangular systems [`solve`] is given: an exact
+/// step's generator moves its first 16 states (the car and the Wk filter) by the inputs and
+/// the costate, never the other way, and so does every polynomial in it (the Padé terms).
+const LEAD: usize = 16;
+
+/// The body of [`solve`]: where the rows from [`LEAD`] on are 0 in the columns before it, the
+/// elimination of those columns and the back substitution of their multipliers run over the
+/// leading rows only (the other rows' updates would subtract 0 from each entry).
 #[inline(always)]
 fn elimination<const FMA: bool, const N: usize, const C: usize>(
+    a: SMatrix<f64, N, N>,
+    x: SMatrix<f64, N, C>,
+) -> Option<SMatrix<f64, N, C>> {
+    let entries = a.as_slice();
+    let triangular = N > LEAD
+        && entries
+            .chunks_exact(N)
+            .take(LEAD)
+            .all(|column| column[LEAD..].iter().all(|&v| v == 0.0));
+    if triangular {
+        blocked::<FMA, N, C, LEAD>(a, x)
+    } else {
+        blocked::<FMA, N, C, N>(a, x)
+    }
+}
+
+/// [`elimination`] with the rows from `S` on 0 in the columns before it (`S` = N: none).
+#[inline(always)]
+fn blocked<const FMA: bool, const N: usize, const C: usize, const S: usize>(
     mut a: SMatrix<f64, N, N>,
     mut x: SMatrix<f64, N, C>,
 ) -> Option<SMatrix<f64, N, C>> {
-    for k in 0..N {
-        let entries = a.as_mut_slice();
-        // The last of the largest |a_ik|, i ≥ k (as `max_by` would pick it).
-        let column = &entries[k * N..(k + 1) * N];
-        let (mut pivot, mut largest) = (k, column[k].abs());
-        for (i, v) in column.iter().enumerate().skip(k + 1) {
-            if v.abs() >= largest {
-                (pivot, largest) = (i, v.abs());
-            }
-        }
-        if column[pivot] == 0.0 {
-            return None;
-        }
-        if pivot != k {
-            // The columns left of k hold multipliers no later step reads: left as they are.
-            for column in entries[k * N..].chunks_exact_mut(N) {
-                column.swap(k, pivot);
-            }
-            for column in x.as_mut_slice().chunks_exact_mut(N) {
-                column.swap(k, pivot);
-            }
-        }
-        // Column k below the pivot becomes the multipliers l_ik = a_ik / a_kk, copied into a
-        // whole column of N with zeros at i ≤ k: the updates then run over whole columns, a
-        // fixed length the compiler unrolls, instead of N − k − 1 entries with a remainder
-        // loop each (a zero multiplier leaves its entry as it was).
-        let inverse = 1.0 / entries[k * N + k];
-        let mut multipliers = [0.0; N];
-        for (m, v) in multipliers[k + 1..]
-            .iter_mut()
-            .zip(&mut entries[k * N + k + 1..(k + 1) * N])
-        {
-            *v *= inverse;
-            *m = *v;
-        }
-        for column in entries[(k + 1) * N..].chunks_exact_mut(N) {
-            let pivot_row = column[k];
-            if pivot_row != 0.0 {
-                subtract::<FMA>(column, &multipliers, pivot_row);
-            }
-        }
-        for column in x.as_mut_slice().chunks_exact_mut(N) {
-            let pivot_row = column[k];
-            if pivot_row != 0.0 {
-                subtract::<FMA>(column, &multipliers, pivot_row);
-            }
-        }
+    for k in 0..S {
+        eliminate::<FMA, N, C>(&mut a, &mut x, k, 0, S)?;
+    }
+    for k in S..N {
+        eliminate::<FMA, N, C>(&mut a, &mut x, k, S, N)?;
     }
     // Back substitution with the upper triangle, column by column of it: its columns above
-    // the diagonal padded with zeros to whole columns, for the same fixed-length updates.
+    // the diagonal padded with zeros to whole columns, for the same fixed-length updates
+    // (those before `S` have no entry from `S` on).
     let mut upper = a;
     let entries = upper.as_mut_slice();
     let mut diagonal = [0.0; N];
@@ -167,12 +152,11 @@ fn elimination<const FMA: bool, const N: usize, const C: usize>(
         column[k..].fill(0.0);
     }
     for column in x.as_mut_slice().chunks_exact_mut(N) {
-        for k in (0..N).rev() {
-            let value = column[k] / diagonal[k];
-            column[k] = value;
-            if value != 0.0 {
-                subtract::<FMA>(column, &entries[k * N..(k + 1) * N], value);
-            }
+        for k in (S..N).rev() {
+            substitute::<FMA, N>(column, entries, &diagonal, k, N);
+        }
+        for k in (0..S).rev() {
+            substitute::<FMA, N>(column, entries, &diagonal, k, S);
         }
     }
     // A fold, not `all`: no early exit, so it vectorises.
@@ -180,6 +164,83 @@ fn elimination<const FMA: bool, const N: usize, const C: usize>(
         .iter()
         .fold(true, |finite, v| finite & v.is_finite())
         .then_some(x)
+}
+
+/// Eliminates column `k` below its pivot, whose nonzero entries lie in rows `lo..hi` (as do
+/// the multipliers, so the updates run over those rows only). None where the pivot is 0.
+#[inline(always)]
+fn eliminate<const FMA: bool, const N: usize, const C: usize>(
+    a: &mut SMatrix<f64, N, N>,
+    x: &mut SMatrix<f64, N, C>,
+    k: usize,
+    lo: usize,
+    hi: usize,
+) -> Option<()> {
+    let entries = a.as_mut_slice();
+    // The last of the largest |a_ik|, i ≥ k (as `max_by` would pick it; rows from `hi` on
+    // are 0, and a 0 pivot is refused wherever it is found).
+    let column = &entries[k * N..(k + 1) * N];
+    let (mut pivot, mut largest) = (k, column[k].abs());
+    for (i, v) in column.iter().enumerate().take(hi).skip(k + 1) {
+        if v.abs() >= largest {
+            (pivot, largest) = (i, v.abs());
+        }
+    }
+    if column[pivot] == 0.0 {
+        return None;
+    }
+    if pivot != k {
+        // The columns left of k hold multipliers no later step reads: left as they are.
+        for column in entries[k * N..].chunks_exact_mut(N) {
+            column.swap(k, pivot);
+        }
+        for column in x.as_mut_slice().chunks_exact_mut(N) {
+            column.swap(k, pivot);
+        }
+    }
+    // Column k below the pivot becomes the multipliers l_ik = a_ik / a_kk, copied into a
+    // whole column of N with zeros at i ≤ k: the updates then run over whole rows lo..hi, a
+    // fixed length the compiler unrolls, instead of hi − k − 1 entries with a remainder
+    // loop each (a zero multiplier leaves its entry as it was).
+    let inverse = 1.0 / entries[k * N + k];
+    let mut multipliers = [0.0; N];
+    for (m, v) in multipliers[k + 1..hi]
+        .iter_mut()
+        .zip(&mut entries[k * N + k + 1..k * N + hi])
+    {
+        *v *= inverse;
+        *m = *v;
+    }
+    for column in entries[(k + 1) * N..].chunks_exact_mut(N) {
+        let pivot_row = column[k];
+        if pivot_row != 0.0 {
+            subtract::<FMA>(&mut column[lo..hi], &multipliers[lo..hi], pivot_row);
+        }
+    }
+    for column in x.as_mut_slice().chunks_exact_mut(N) {
+        let pivot_row = column[k];
+        if pivot_row != 0.0 {
+            subtract::<FMA>(&mut column[lo..hi], &multipliers[lo..hi], pivot_row);
+        }
+    }
+    Some(())
+}
+
+/// Solves row `k` of one right-hand side `column` and removes it from the rows above, which
+/// the upper triangle's column k (zero-padded, in `upper`) has entries in only below `hi`.
+#[inline(always)]
+fn substitute<const FMA: bool, const N: usize>(
+    column: &mut [f64],
+    upper: &[f64],
+    diagonal: &[f64; N],
+    k: usize,
+    hi: usize,
+) {
+    let value = column[k] / diagonal[k];
+    column[k] = value;
+    if value != 0.0 {
+        subtract::<FMA>(&mut column[..hi], &upper[k * N..k * N + hi], value);
+    }
 }
 
 #[cfg(test)]
@@ -223,5 +284,42 @@ mod tests {
         let mut singular = a;
         singular.set_column(2, &SMatrix::<f64, 4, 1>::zeros());
         assert!(solve(singular, b).is_none());
+    }
+
+    /// A block upper-triangular system (rows 16.. zero in columns ..16, pivoting needed in
+    /// both blocks) solved over the leading rows only equals, value for value, the solve that
+    /// updates whole columns (the skipped updates subtract 0), and its known solution to
+    /// 1e-12 of its largest entry (the matrix's 1-norm condition number is 950: rounding
+    /// leaves about 2e-13 at worst; measured 7e-15); a system with one entry in that block is
+    /// solved whole, as well.
+    #[test]
+    fn block_triangular_systems_skip_the_zero_block_exactly() {
+        let mut a = SMatrix::<f64, 24, 24>::from_fn(|i, j| {
+            let v = ((3 * i + 7 * j) % 11) as f64 - 5.0;
+            if i >= LEAD && j < LEAD {
+                0.0
+            } else {
+                v + if i == j { 40.0 } else { 0.0 }
+            }
+        });
+        // Zeros on the diagonal in each block: the pivots come from further down.
+        a[(3, 3)] = 0.0;
+        a[(20, 20)] = 0.0;
+        let x = SMatrix::<f64, 24, 3>::from_fn(|i, j| (i as f64 - 7.5) * (j as f64 + 1.0));
+        let b = a * x;
+        // Both paths: multiply and add, and fused (a library call without the instruction).
+        let whole = blocked::<false, 24, 3, 24>(a, b).expect("a regular system");
+        assert_eq!(blocked::<false, 24, 3, LEAD>(a, b), Some(whole));
+        assert_eq!(elimination::<false, 24, 3>(a, b), Some(whole));
+        let fused = blocked::<true, 24, 3, 24>(a, b).expect("a regular system");
+        assert_eq!(blocked::<true, 24, 3, LEAD>(a, b), Some(fused));
+        for solved in [whole, fused, solve(a, b).expect("a regular system")] {
+            assert!((solved - x).amax() <= 1e-12 * x.amax(), "{solved} vs {x}");
+        }
+        // Coupled: the lower-left block not 0, so the leading-rows solve would be wrong.
+        a[(LEAD + 2, 5)] = 3.0;
+        let b = a * x;
+        let solved = solve(a, b).expect("a regular system");
+        assert!((solved - x).amax() <= 1e-12 * x.amax(), "{solved} vs {x}");
     }
 }
