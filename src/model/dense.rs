@@ -1,7 +1,8 @@
 //! Products of the fixed-size matrices an exact step's discretisation is built from (the
 //! exponential's powers, the rows' series), as column updates that vectorise: nalgebra's
 //! generic product takes about three instructions per multiply-add at these sizes (24 to 32),
-//! these take under one with AVX2 and FMA, and skip the zeros of a sparse factor.
+//! these take under one with AVX2 and FMA, and skip the zeros of a sparse factor and the zero
+//! block of a block upper-triangular one (an exact step's generator and all its powers).
 
 use nalgebra::SMatrix;
 
@@ -38,6 +39,24 @@ fn product<const FMA: bool, const R: usize, const K: usize, const C: usize>(
     b: &SMatrix<f64, K, C>,
 ) -> SMatrix<f64, R, C> {
     let columns = a.as_slice();
+    from_columns(b, |_, bj| {
+        let mut sum = [0.0; R];
+        for (ak, &bkj) in columns.chunks_exact(R).zip(bj) {
+            if bkj != 0.0 {
+                accumulate::<FMA>(&mut sum, ak, bkj);
+            }
+        }
+        sum
+    })
+}
+
+/// The matrix whose column j is `column(j, column j of b)`, each written once into
+/// uninitialised storage (no zeroed 8 kB output to write over).
+#[inline(always)]
+fn from_columns<const R: usize, const K: usize, const C: usize>(
+    b: &SMatrix<f64, K, C>,
+    mut column: impl FnMut(usize, &[f64]) -> [f64; R],
+) -> SMatrix<f64, R, C> {
     let mut out = std::mem::MaybeUninit::<[[f64; R]; C]>::uninit();
     // SAFETY: MaybeUninit<[f64; R]> has the layout of [f64; R], so the uninitialised array is
     // C uninitialised columns; each is written below before `assume_init`.
@@ -46,24 +65,89 @@ fn product<const FMA: bool, const R: usize, const K: usize, const C: usize>(
             .as_mut_ptr()
             .cast::<[std::mem::MaybeUninit<[f64; R]>; C]>()
     };
-    for (column, bj) in slots.iter_mut().zip(b.as_slice().chunks_exact(K)) {
-        let mut sum = [0.0; R];
-        for (ak, &bkj) in columns.chunks_exact(R).zip(bj) {
-            if bkj == 0.0 {
-                continue;
-            }
-            for (o, &x) in sum.iter_mut().zip(ak) {
-                *o = if FMA {
-                    x.mul_add(bkj, *o)
-                } else {
-                    *o + x * bkj
-                };
-            }
-        }
-        column.write(sum);
+    for (j, (slot, bj)) in slots
+        .iter_mut()
+        .zip(b.as_slice().chunks_exact(K))
+        .enumerate()
+    {
+        slot.write(column(j, bj));
     }
     // SAFETY: all C columns were written.
     SMatrix::from_array_storage(nalgebra::ArrayStorage(unsafe { out.assume_init() }))
+}
+
+/// Whether `a` is block upper-triangular with a leading block of [`LEAD`] (its rows from
+/// `LEAD` on 0 in the columns before it; never for N ≤ LEAD): products and solves of such
+/// matrices may skip that block ([`mul_triangular`], [`solve`]).
+pub fn is_triangular<const N: usize>(a: &SMatrix<f64, N, N>) -> bool {
+    N > LEAD
+        && a.as_slice()
+            .chunks_exact(N)
+            .take(LEAD)
+            .all(|column| column[LEAD..].iter().all(|&v| v == 0.0))
+}
+
+/// a·b of two matrices that are [`is_triangular`], as [`mul`] would give it (the skipped
+/// terms are products with 0) at about half its work: a column before [`LEAD`] sums the
+/// leading columns of a over their leading rows, a later one those and then the rest whole.
+pub fn mul_triangular<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    b: &SMatrix<f64, N, N>,
+) -> SMatrix<f64, N, N> {
+    debug_assert!(is_triangular(a) && is_triangular(b));
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the running CPU reported AVX2 and FMA.
+        return unsafe { mul_triangular_fma(a, b) };
+    }
+    product_triangular::<false, N>(a, b)
+}
+
+/// [`mul_triangular`] compiled for AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn mul_triangular_fma<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    b: &SMatrix<f64, N, N>,
+) -> SMatrix<f64, N, N> {
+    product_triangular::<true, N>(a, b)
+}
+
+/// `sum[i] += x[i]·scale` for every i (see [`product`] for `FMA`).
+#[inline(always)]
+fn accumulate<const FMA: bool>(sum: &mut [f64], x: &[f64], scale: f64) {
+    for (o, &x) in sum.iter_mut().zip(x) {
+        *o = if FMA {
+            x.mul_add(scale, *o)
+        } else {
+            *o + x * scale
+        };
+    }
+}
+
+/// The body of [`mul_triangular`], in [`product`]'s order of terms.
+#[inline(always)]
+fn product_triangular<const FMA: bool, const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    b: &SMatrix<f64, N, N>,
+) -> SMatrix<f64, N, N> {
+    let columns = a.as_slice();
+    from_columns(b, |j, bj| {
+        let mut sum = [0.0; N];
+        for (ak, &bkj) in columns.chunks_exact(N).zip(&bj[..LEAD]) {
+            if bkj != 0.0 {
+                accumulate::<FMA>(&mut sum[..LEAD], &ak[..LEAD], bkj);
+            }
+        }
+        if j >= LEAD {
+            for (ak, &bkj) in columns.chunks_exact(N).zip(bj).skip(LEAD) {
+                if bkj != 0.0 {
+                    accumulate::<FMA>(&mut sum, ak, bkj);
+                }
+            }
+        }
+        sum
+    })
 }
 
 /// x with a·x = b, by Gaussian elimination with partial pivoting (column updates, AVX2 and
@@ -103,9 +187,10 @@ fn subtract<const FMA: bool>(column: &mut [f64], factor: &[f64], scale: f64) {
     }
 }
 
-/// The leading block of the block upper-triangular systems [`solve`] is given: an exact
-/// step's generator moves its first 16 states (the car and the Wk filter) by the inputs and
-/// the costate, never the other way, and so does every polynomial in it (the Padé terms).
+/// The leading block of the block upper-triangular matrices whose zero block [`solve`] and
+/// [`mul_triangular`] skip: an exact step's generator moves its first 16 states (the car and
+/// the Wk filter) by the inputs and the costate, never the other way, and so does every
+/// polynomial in it (the Padé terms).
 const LEAD: usize = 16;
 
 /// The body of [`solve`]: where the rows from [`LEAD`] on are 0 in the columns before it, the
@@ -116,13 +201,7 @@ fn elimination<const FMA: bool, const N: usize, const C: usize>(
     a: SMatrix<f64, N, N>,
     x: SMatrix<f64, N, C>,
 ) -> Option<SMatrix<f64, N, C>> {
-    let entries = a.as_slice();
-    let triangular = N > LEAD
-        && entries
-            .chunks_exact(N)
-            .take(LEAD)
-            .all(|column| column[LEAD..].iter().all(|&v| v == 0.0));
-    if triangular {
+    if is_triangular(&a) {
         blocked::<FMA, N, C, LEAD>(a, x)
     } else {
         blocked::<FMA, N, C, N>(a, x)
@@ -284,6 +363,37 @@ mod tests {
         let mut singular = a;
         singular.set_column(2, &SMatrix::<f64, 4, 1>::zeros());
         assert!(solve(singular, b).is_none());
+    }
+
+    /// The block-triangular product equals the whole one value for value, both paths (the
+    /// terms it skips are products with 0); a matrix with one entry in the block, or of no
+    /// more than LEAD states, is not taken for triangular.
+    #[test]
+    fn block_triangular_products_skip_the_zero_block_exactly() {
+        let triangular = |seed: usize| {
+            SMatrix::<f64, 24, 24>::from_fn(|i, j| {
+                if i >= LEAD && j < LEAD {
+                    0.0
+                } else {
+                    ((seed * i + 5 * j) % 13) as f64 / 7.0 - 0.9
+                }
+            })
+        };
+        let (a, b) = (triangular(3), triangular(7));
+        assert!(is_triangular(&a) && is_triangular(&b));
+        assert_eq!(
+            product_triangular::<false, 24>(&a, &b),
+            product::<false, 24, 24, 24>(&a, &b)
+        );
+        assert_eq!(
+            product_triangular::<true, 24>(&a, &b),
+            product::<true, 24, 24, 24>(&a, &b)
+        );
+        assert_eq!(mul_triangular(&a, &b), mul(&a, &b));
+        let mut coupled = a;
+        coupled[(LEAD, 0)] = 1e-300;
+        assert!(!is_triangular(&coupled));
+        assert!(!is_triangular(&SMatrix::<f64, 8, 8>::zeros()));
     }
 
     /// A block upper-triangular system (rows 16.. zero in columns ..16, pivoting needed in

@@ -13,7 +13,7 @@
 //! with ω² ≈ 4e5 s⁻², a road height to a tire with 1), and a norm a thousand times the spectral
 //! radius would cost digits in the small entries and squarings for nothing.
 
-use super::dense::{mul, solve};
+use super::dense::{is_triangular, mul, mul_triangular, solve};
 use nalgebra::{Const, DimMin, SMatrix};
 
 /// Radix of the balancing: powers of 2 scale a matrix exactly.
@@ -146,6 +146,16 @@ where
     let mut b = *a;
     let d = balance(&mut b);
     let norm = one_norm(&b);
+    // The car's and Wk's states never move the inputs or the costate: every power of the
+    // generator keeps that zero block, and its products can skip it.
+    let triangular = is_triangular(&b);
+    let product = |x: &SMatrix<f64, N, N>, y: &SMatrix<f64, N, N>| {
+        if triangular {
+            mul_triangular(x, y)
+        } else {
+            mul(x, y)
+        }
+    };
     // r(x) = (V − U)⁻¹(V + U) with U odd, V even; r − I = 2·(V − U)⁻¹·U has no I to cancel.
     let identity = SMatrix::<f64, N, N>::identity();
     let (mut u, mut v);
@@ -153,37 +163,37 @@ where
     match PADE_LOW.iter().find(|(_, theta)| norm <= *theta) {
         Some((c, _)) => {
             // Σ b_k·x^k split by parity, from the even powers x², x⁴, … up to x^{m−1}.
-            let x2 = mul(&b, &b);
+            let x2 = product(&b, &b);
             let mut odd = identity * c[1];
             v = identity * c[0];
             let mut power = x2;
             for k in (2..c.len()).step_by(2) {
                 if k > 2 {
-                    power = mul(&power, &x2);
+                    power = product(&power, &x2);
                 }
                 add_scaled(&mut v, c[k], &power, 1.0);
                 if let Some(&ck) = c.get(k + 1) {
                     add_scaled(&mut odd, ck, &power, 1.0);
                 }
             }
-            u = mul(&b, &odd);
+            u = product(&b, &odd);
         }
         None => {
             squarings = (norm / THETA_13).log2().ceil().max(0.0) as i32;
             let x = b * 2f64.powi(-squarings);
-            let x2 = mul(&x, &x);
-            let x4 = mul(&x2, &x2);
-            let x6 = mul(&x4, &x2);
+            let x2 = product(&x, &x);
+            let x4 = product(&x2, &x2);
+            let x6 = product(&x4, &x2);
             let c = &PADE_13;
-            u = mul(
+            u = product(
                 &x,
-                &(mul(&x6, &(x6 * c[13] + x4 * c[11] + x2 * c[9]))
+                &(product(&x6, &(x6 * c[13] + x4 * c[11] + x2 * c[9]))
                     + x6 * c[7]
                     + x4 * c[5]
                     + x2 * c[3]
                     + identity * c[1]),
             );
-            v = mul(&x6, &(x6 * c[12] + x4 * c[10] + x2 * c[8]))
+            v = product(&x6, &(x6 * c[12] + x4 * c[10] + x2 * c[8]))
                 + x6 * c[6]
                 + x4 * c[4]
                 + x2 * c[2]
@@ -196,7 +206,7 @@ where
     let mut e = solve(v, u)?;
     for _ in 0..squarings {
         // e^{2X} − I = (e^X − I)² + 2·(e^X − I).
-        let square = mul(&e, &e);
+        let square = product(&e, &e);
         add_scaled(&mut e, 1.0, &square, 2.0);
     }
     for (j, column) in e.as_mut_slice().chunks_exact_mut(N).enumerate() {
