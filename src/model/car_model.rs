@@ -730,14 +730,18 @@ impl Plant {
     /// Writes every calculated output (and derivative local) for state `x`, `elapsed` seconds
     /// after the start, into `out`, indexed by Real slot.
     fn outputs(
-        &self,
+        &mut self,
         x: &[f64; N_STATES],
         elapsed: f64,
         speed: f64,
         moment: f64,
         out: &mut [f64; N_REALS],
     ) {
-        let e = self.evaluate(x, speed, moment);
+        // From the segments the stepper last found the wheels on: a host reading outputs
+        // after every step would otherwise search the road table twice per read.
+        let mut hints = self.road_hints;
+        let e = self.evaluate_given(x, speed, moment, None, &mut hints);
+        self.road_hints = hints;
         for (i, &s) in DERIVATIVE_SLOTS.iter().enumerate() {
             out[s] = e.dx[i];
         }
