@@ -236,15 +236,25 @@ impl<M: Model> Instance<M> {
         self.model.drain_messages(&mut |m| logger.event(m));
     }
 
+    /// The variable of kind `kind` with reference `vr`, or the logged error of an unknown one.
+    /// Inlined (a host reads a few variables after every step): the error is out of line.
+    #[inline]
     fn variable(
         &self,
         function: Function,
         kind: Kind,
         vr: u32,
     ) -> Result<&'static Variable, Status> {
-        if let Some(v) = self.index.find(kind, vr) {
-            return Ok(v);
+        match self.index.find(kind, vr) {
+            Some(v) => Ok(v),
+            None => Err(self.unknown_variable(function, kind, vr)),
         }
+    }
+
+    /// Logs that no variable of kind `kind` has reference `vr` and returns the error status.
+    #[cold]
+    #[inline(never)]
+    fn unknown_variable(&self, function: Function, kind: Kind, vr: u32) -> Status {
         // The likely mistake is the right reference through the wrong function: say so.
         let others: Vec<String> = VARIABLES
             .iter()
@@ -256,7 +266,7 @@ impl<M: Model> Instance<M> {
         } else {
             kind
         };
-        Err(self.fail(&if others.is_empty() {
+        self.fail(&if others.is_empty() {
             format!("{function}: unknown value reference {vr} for type {family:?}")
         } else {
             format!(
@@ -264,7 +274,7 @@ impl<M: Model> Instance<M> {
                 if family == Kind::Integer { "an" } else { "a" },
                 others.join(", ")
             )
-        }))
+        })
     }
 
     pub(super) fn non_null<T>(
