@@ -6,13 +6,25 @@
 
 use nalgebra::SMatrix;
 
+/// Whether the running CPU has AVX2 and FMA (the standard library caches the answer).
+pub fn has_fma() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
 /// a·b, by AVX2 and FMA where the CPU has them.
 pub fn mul<const R: usize, const K: usize, const C: usize>(
     a: &SMatrix<f64, R, K>,
     b: &SMatrix<f64, K, C>,
 ) -> SMatrix<f64, R, C> {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+    if has_fma() {
         // SAFETY: the running CPU reported AVX2 and FMA.
         return unsafe { mul_fma(a, b) };
     }
@@ -96,7 +108,7 @@ pub fn mul_triangular<const N: usize>(
 ) -> SMatrix<f64, N, N> {
     debug_assert!(is_triangular(a) && is_triangular(b));
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+    if has_fma() {
         // SAFETY: the running CPU reported AVX2 and FMA.
         return unsafe { mul_triangular_fma(a, b) };
     }
@@ -158,7 +170,7 @@ pub fn solve<const N: usize, const C: usize>(
     b: SMatrix<f64, N, C>,
 ) -> Option<SMatrix<f64, N, C>> {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+    if has_fma() {
         // SAFETY: the running CPU reported AVX2 and FMA.
         return unsafe { solve_fma(a, b) };
     }
@@ -173,18 +185,6 @@ fn solve_fma<const N: usize, const C: usize>(
     b: SMatrix<f64, N, C>,
 ) -> Option<SMatrix<f64, N, C>> {
     elimination::<true, N, C>(a, b)
-}
-
-/// `column[i] −= factor[i]·scale` for every i (see [`product`] for `FMA`).
-#[inline(always)]
-fn subtract<const FMA: bool>(column: &mut [f64], factor: &[f64], scale: f64) {
-    for (o, &f) in column.iter_mut().zip(factor) {
-        *o = if FMA {
-            (-f).mul_add(scale, *o)
-        } else {
-            *o - f * scale
-        };
-    }
 }
 
 /// The leading block of the block upper-triangular matrices whose zero block [`solve`] and
@@ -293,13 +293,13 @@ fn eliminate<const FMA: bool, const N: usize, const C: usize>(
     for column in entries[(k + 1) * N..].chunks_exact_mut(N) {
         let pivot_row = column[k];
         if pivot_row != 0.0 {
-            subtract::<FMA>(&mut column[lo..hi], &multipliers[lo..hi], pivot_row);
+            accumulate::<FMA>(&mut column[lo..hi], &multipliers[lo..hi], -pivot_row);
         }
     }
     for column in x.as_mut_slice().chunks_exact_mut(N) {
         let pivot_row = column[k];
         if pivot_row != 0.0 {
-            subtract::<FMA>(&mut column[lo..hi], &multipliers[lo..hi], pivot_row);
+            accumulate::<FMA>(&mut column[lo..hi], &multipliers[lo..hi], -pivot_row);
         }
     }
     Some(())
@@ -318,7 +318,7 @@ fn substitute<const FMA: bool, const N: usize>(
     let value = column[k] / diagonal[k];
     column[k] = value;
     if value != 0.0 {
-        subtract::<FMA>(&mut column[..hi], &upper[k * N..k * N + hi], value);
+        accumulate::<FMA>(&mut column[..hi], &upper[k * N..k * N + hi], -value);
     }
 }
 

@@ -45,6 +45,7 @@
 //! fall back to the RK4 substeps of [`super::solver`].
 
 use super::comfort::{WK_STATES, WeightingFilter};
+use super::dense::has_fma;
 use super::exponential::exp_minus_identity;
 use super::halfcar::{Forces, HalfCar, MechState, RATE, RoadInput};
 use nalgebra::{SMatrix, SVector};
@@ -885,18 +886,6 @@ impl ExactStepper {
             series: self.series,
             ..Self::unallocated()
         }
-    }
-}
-
-/// Whether the running CPU has AVX2 and FMA.
-fn has_fma() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
     }
 }
 
