@@ -618,9 +618,9 @@ fn generator(
 /// [`TAYLOR_TOLERANCE`] of every entry's largest term (τ ≤ 1 ms: see [`TAYLOR_LONGEST`] for the
 /// digits the growing terms cost, 2 at worst); 60 terms at most, far more than 1 ms needs.
 /// With `bending`, also their second derivatives c·F²·e^{Fτ_i} = Σ c·F^n·τ_i^{n−2}/(n−2)!
-/// from the same products (without `bending` they are not computed: left as `c`). Given `f_t` = Fᵀ and `c_t` = cᵀ, both handed to `emit`
-/// transposed (row r of the rows is column r), by reference: returned, the 7 points' 11 kB
-/// would be copied whole.
+/// from the same products (without `bending` they are not computed: left as `c`). Given
+/// `f_t` = Fᵀ and `c_t` = cᵀ, both handed to `emit` transposed (row r of the rows is column
+/// r), by reference: returned, the 7 points' 11 kB would be copied whole.
 #[inline(always)]
 fn rows_at<const R: usize, const N: usize, const P: usize>(
     f_t: &SMatrix<f64, N, N>,
@@ -635,7 +635,6 @@ fn rows_at<const R: usize, const N: usize, const P: usize>(
     // Each point's second derivative is assigned at n = 2 and summed after: no zeroed start
     // (a series that ends before its third term has none: zeroed then).
     let mut second = [term; P];
-    let mut terms = 0;
     if longest <= 0.0 {
         second = [SMatrix::zeros(); P];
         emit(&sums, &second);
@@ -652,7 +651,6 @@ fn rows_at<const R: usize, const N: usize, const P: usize>(
         }
     };
     for n in 1..60 {
-        terms = n;
         // Transposed, the rows are columns: Fᵀ·termᵀ runs down columns of N (see `dense`).
         term = super::dense::mul(f_t, &term);
         let scale = longest / n as f64;
@@ -679,11 +677,11 @@ fn rows_at<const R: usize, const N: usize, const P: usize>(
             }
         }
         if !going {
+            if bending && n < 2 {
+                second = [SMatrix::zeros(); P];
+            }
             break;
         }
-    }
-    if bending && terms < 2 {
-        second = [SMatrix::zeros(); P];
     }
     emit(&sums, &second);
 }

@@ -539,3 +539,39 @@ fn a_decoupled_generator_is_exponentiated_by_its_blocks() {
     f[(3, COSTATE + 2)] = 1.0;
     assert!(exp_minus_identity_of_blocks(&f, tau).is_none());
 }
+
+/// The rows' series and their second derivatives c·F²·e^{Fτ} against the closed form for
+/// F = λ·I (c·e^{λτ} and λ²·e^{λτ}·c, to 1e-13 relative: a handful of roundings per term),
+/// and for F = 0, whose series ends at its first term: no bending there (exactly 0, not c).
+#[test]
+fn the_rows_series_bends_as_its_closed_form_and_not_at_all_without_a_generator() {
+    let c_t = SMatrix::<f64, 4, 2>::from_fn(|i, j| 1.0 + i as f64 - 2.0 * j as f64);
+    let mut taus = [0.0; 7];
+    for (k, t) in taus.iter_mut().enumerate() {
+        *t = 1e-3 * k as f64 / 6.0;
+    }
+    for lambda in [0.0, -50.0, 120.0] {
+        let f_t = SMatrix::<f64, 4, 4>::identity() * lambda;
+        rows_at(&f_t, &c_t, &taus, true, |values, second| {
+            for (k, &tau) in taus.iter().enumerate() {
+                let growth = (lambda * tau).exp();
+                for (i, &c) in c_t.iter().enumerate() {
+                    let (value, bend) = (values[k].as_slice()[i], second[k].as_slice()[i]);
+                    let (want, want_bend) = (c * growth, lambda * lambda * growth * c);
+                    assert!(
+                        (value - want).abs() <= 1e-13 * want.abs(),
+                        "{value} vs {want}"
+                    );
+                    if lambda == 0.0 {
+                        assert_eq!(bend, 0.0, "τ = {tau}: a constant row does not bend");
+                    } else {
+                        assert!(
+                            (bend - want_bend).abs() <= 1e-13 * want_bend.abs(),
+                            "λ = {lambda}, τ = {tau}: {bend} vs {want_bend}"
+                        );
+                    }
+                }
+            }
+        });
+    }
+}
