@@ -30,11 +30,20 @@ fn states(m: &HalfCarModel) -> [f64; N_STATES] {
 /// state's peak magnitude along the run, the number of exact steps and of the switches
 /// located inside them.
 fn released(mode: DamperMode, h: f64, t_end: f64) -> ([f64; N_STATES], [f64; N_STATES], u64, u64) {
-    let mut m = model(
-        mode,
-        Road::flat(),
-        &[(slot::PITCH_MOMENT, 200.0), (slot::INTERNAL_STEP, 1e-5)],
-    );
+    let (x, peak, m) = released_with(mode, h, t_end, &[]);
+    (x, peak, m.exact_steps(), m.switches_located())
+}
+
+/// [`released`] with the parameters `setup` set too; the final state, the peaks and the model.
+fn released_with(
+    mode: DamperMode,
+    h: f64,
+    t_end: f64,
+    setup: &[(usize, f64)],
+) -> ([f64; N_STATES], [f64; N_STATES], HalfCarModel) {
+    let base = [(slot::PITCH_MOMENT, 200.0), (slot::INTERNAL_STEP, 1e-5)];
+    let all: Vec<_> = base.iter().chain(setup).copied().collect();
+    let mut m = model(mode, Road::flat(), &all);
     let mut x = states(&m);
     x[..8].copy_from_slice(&[0.05, -0.01, 0.02, -0.01, 0.3, 0.1, -0.5, 0.4]);
     m.set_states(&x);
@@ -50,7 +59,7 @@ fn released(mode: DamperMode, h: f64, t_end: f64) -> ([f64; N_STATES], [f64; N_S
             *p = p.max(v.abs());
         }
     }
-    (states(&m), peak, m.exact_steps(), m.switches_located())
+    (states(&m), peak, m)
 }
 
 #[test]
@@ -88,7 +97,19 @@ fn exact_steps_do_not_depend_on_the_communication_step() {
 /// moment ramp of [`released`] passed as a time-dependent input: an integrator independent of
 /// the exact stepper.
 fn rk4_reference(mode: DamperMode, dt: f64, t_end: f64) -> [f64; N_STATES] {
-    let mut me = model(mode, Road::flat(), &[(slot::PITCH_MOMENT, 200.0)]);
+    rk4_reference_with(mode, dt, t_end, &[])
+}
+
+/// [`rk4_reference`] with the parameters `setup` set too.
+fn rk4_reference_with(
+    mode: DamperMode,
+    dt: f64,
+    t_end: f64,
+    setup: &[(usize, f64)],
+) -> [f64; N_STATES] {
+    let base = [(slot::PITCH_MOMENT, 200.0)];
+    let all: Vec<_> = base.iter().chain(setup).copied().collect();
+    let mut me = model(mode, Road::flat(), &all);
     let mut x = states(&me);
     x[..8].copy_from_slice(&[0.05, -0.01, 0.02, -0.01, 0.3, 0.1, -0.5, 0.4]);
     let mut f = |t: f64, x: &[f64; N_STATES]| {
@@ -137,11 +158,20 @@ fn semi_active_exact_steps_match_fine_rk4_across_damper_switches() {
         .map(|i| (exact[i] - fine[i]).abs() / peak[i].max(1e-3))
         .fold(0.0, f64::max);
     eprintln!("largest deviation from RK4 at 1e-5 s: {worst:e} of the state's peak");
+    assert_within_switching_rk4(&exact, &fine, &peak);
+}
+
+/// Asserts that every state of `exact` is within 1e-8 of its `peak` (at least 1e-3) of the
+/// fine RK4 reference `fine` across semi-active switches: they are located on the Taylor
+/// series to rounding, the reference locates them in its 1e-5 s substeps; its own error is
+/// ≤ 1/15 of its difference to RK4 at 2e-5 s, measured ≤ 1.6e-8 of the peak: ≈1e-9.
+fn assert_within_switching_rk4(
+    exact: &[f64; N_STATES],
+    fine: &[f64; N_STATES],
+    peak: &[f64; N_STATES],
+) {
     for i in 0..N_STATES {
         let d = (exact[i] - fine[i]).abs();
-        // The switches are located on the Taylor series to rounding, the reference locates
-        // them in its 1e-5 s substeps; its own error is ≤ 1/15 of its difference to RK4 at
-        // 2e-5 s, measured ≤ 1.6e-8 of the peak: ≈1e-9.
         assert!(
             d <= 1e-8 * peak[i].max(1e-3),
             "state {i}: exact {} vs RK4 {}",
@@ -574,4 +604,21 @@ fn the_rows_series_bends_as_its_closed_form_and_not_at_all_without_a_generator()
             }
         });
     }
+}
+
+#[test]
+fn a_corner_off_a_saturated_demand_steps_exactly() {
+    // A 1500 N actuator under the released car's demands (several kN at the start): the
+    // corners spend part of the stretch softest or hardest with their demand past the limit,
+    // where the force −c·v does not read it and the steps stay exact. Measured: 499 exact
+    // steps, 110 of them holding a corner; 389 exact before the corners were held (a40b3f0).
+    let setup = [(slot::ACTUATOR_FORCE_LIMIT, 1500.0)];
+    let t_end = 0.5;
+    let (exact, peak, m) = released_with(DamperMode::SemiActive, 1e-3, t_end, &setup);
+    let fine = rk4_reference_with(DamperMode::SemiActive, 1e-5, t_end, &setup);
+    let (taken, held) = (m.exact_steps(), m.steps_held());
+    eprintln!("exact steps: {taken} of 500, {held} of them holding a corner");
+    assert!(held >= 50 && taken >= 450, "{taken} exact, {held} held");
+    // The reference also stops its substeps at the saturation's kinks.
+    assert_within_switching_rk4(&exact, &fine, &peak);
 }

@@ -40,6 +40,11 @@ impl Series {
         z
     }
 
+    /// The demands d1, d2 (N) at θ.
+    pub(super) fn demands_at(&self, theta: f64) -> [f64; 2] {
+        [0, 1].map(|i| horner(&self.signals[i][..self.used], theta))
+    }
+
     /// Adds the comfort integrals over [0, θ·length] to `sums` ([`add_comfort`]).
     pub(super) fn add_comfort(&self, sums: &mut [f64; 3], theta: f64, length: f64) {
         let used = self.used;
@@ -156,22 +161,71 @@ pub(super) enum Crossing {
 
 /// The checks of a semi-active step: the signs its switching functions v, d + c_min·v and
 /// d + c_max·v keep from the step's start (the region pair of the whole step), the dampings
-/// [c_min, c_max] (N·s/m) and the bound on |d| (N).
+/// [c_min, c_max] (N·s/m), the bound (N) and the corners it holds to c·|v| instead of |d|
+/// ([`Switching::limit`]).
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Switching {
     pub(super) damping: [f64; 2],
     pub(super) signs: [f64; 6],
     pub(super) bound: f64,
+    /// Per corner: the damping c (N·s/m) of its region where c·|v| is checked, NaN where
+    /// |d| is (see [`Switching::limit`]).
+    pub(super) held: [f64; 2],
+    /// Whether any corner is held ([`Switching::limit`]).
+    pub(super) holding: bool,
 }
 
 impl Switching {
     /// The checks of a step starting at demands `d` and relative velocities `v`.
     pub(super) fn new(damping: [f64; 2], d: &[f64], v: &[f64], bound: f64) -> Self {
         let signs = Self::values(damping, d, v).map(f64::signum);
-        Self {
+        let mut switching = Self {
             damping,
             signs,
             bound,
+            held: [f64::NAN; 2],
+            holding: false,
+        };
+        if d[0].abs() > bound || d[1].abs() > bound {
+            switching.limit(d);
+        }
+        switching
+    }
+
+    /// Decides, from the demands `d` (N) where the signs last changed, which corners are
+    /// held to c·|v| ≤ bound instead of |d| ≤ bound: those off the demand whose demand is past
+    /// the bound, c being their region's damping (c_min softest, c_max hardest). Their force
+    /// −c·v does not read the demand, which the actuator saturates at ±L; and while
+    /// c·|v| < L, the saturated demand sat(d) is on the same side of −c·v as d is (sat is the
+    /// identity on (−L, L) and keeps sides there), so the region the model takes from sat(d)
+    /// is the one these signs give (softest: −sat(d)/v < c_min; hardest: −sat(d)/v > c_max,
+    /// hence not softest). A corner on the demand needs |d| < L: its force is d.
+    #[cold]
+    #[inline(never)]
+    pub(super) fn limit(&mut self, d: &[f64]) {
+        let regions = regions_of(&self.signs);
+        for i in 0..2 {
+            let c = match regions[i] {
+                _ if d[i].abs() <= self.bound => None,
+                Region::Demand => None,
+                Region::Softest => Some(self.damping[0]),
+                Region::Hardest => Some(self.damping[1]),
+            };
+            self.held[i] = c.unwrap_or(f64::NAN);
+        }
+        self.holding = self.held.iter().any(|c| !c.is_nan());
+    }
+
+    /// How far corner `i` reaches towards the bound (N) at demand `d` and relative velocity
+    /// `v`, with the bending margins of d and v: |d| + M_d, or c·(|v| + M_v) where the corner
+    /// is held to its damping c ([`Switching::limit`]).
+    #[inline(always)]
+    fn reach(&self, i: usize, d: f64, v: f64, margin_d: f64, margin_v: f64) -> f64 {
+        let c = self.held[i];
+        if c.is_nan() {
+            d.abs() + margin_d
+        } else {
+            c * (v.abs() + margin_v)
         }
     }
 
@@ -193,15 +247,37 @@ impl Switching {
     /// switching function keeps its sign, clear of 0 by `margin` (and |v| ≥ 1e-9 m/s, so the
     /// projection's rule for tiny v cannot apply there; between the ends a dip below 1e-9 m/s
     /// changes the force by under c_max·1e-9 N). The demand's own bending bound, |d̈| ≤
-    /// |(d + c_min·v)¨| + c_min·|v̈|, keeps it within the bound between the ends too.
+    /// |(d + c_min·v)¨| + c_min·|v̈|, keeps it within the bound between the ends too; a held
+    /// corner's c·|v| is kept within it by v's.
     #[inline(always)]
     pub(super) fn clear(&self, d: &[f64], v: &[f64], margin: &[f64; 6]) -> bool {
+        if self.holding {
+            return self.clear_held(d, v, margin);
+        }
         let s = Self::values(self.damping, d, v);
         (0..2).all(|i| d[i].abs() + margin[2 + i] + self.damping[0] * margin[i] <= self.bound)
             && (0..6).all(|i| {
                 let x = s[i] * self.signs[i];
                 x > margin[i] && (i >= 2 || x >= 1e-9)
             })
+    }
+
+    /// [`Switching::clear`] with a corner held to c·|v| (out of the plain steps' way).
+    #[cold]
+    #[inline(never)]
+    fn clear_held(&self, d: &[f64], v: &[f64], margin: &[f64; 6]) -> bool {
+        let s = Self::values(self.damping, d, v);
+        (0..2).all(|i| {
+            let margin_d = margin[2 + i] + self.damping[0] * margin[i];
+            self.reach(i, d[i], v[i], margin_d, margin[i]) <= self.bound
+        }) && (0..6).all(|i| self.keeps(&s, margin, i))
+    }
+
+    /// Whether switching function `i` of the values `s` keeps its sign clear of `margin`.
+    #[inline(always)]
+    fn keeps(&self, s: &[f64; 6], margin: &[f64; 6], i: usize) -> bool {
+        let x = s[i] * self.signs[i];
+        x > margin[i] && (i >= 2 || x >= 1e-9)
     }
 }
 
@@ -314,10 +390,25 @@ pub(super) fn first_crossing(
             return None;
         }
     }
-    let demand = |theta: f64| [0, 1].map(|i| horner(&series.signals[i][..used], theta));
+    // How far each corner reaches towards the bound at a sample: |d| there, or for a held
+    // corner c·|v| with v's margin between samples (checked at the start too).
+    let reach = |theta: f64| {
+        [0, 1].map(|i| {
+            let at = |row: usize| horner(&series.signals[row][..used], theta);
+            let v = if !switching.held[i].is_nan() {
+                at(2 + i)
+            } else {
+                0.0
+            };
+            switching.reach(i, at(i), v, 0.0, margin[i])
+        })
+    };
+    if switching.holding && reach(0.0).iter().any(|r| *r > switching.bound) {
+        return None;
+    }
     for j in 1..=samples {
         let (a, b) = ((j - 1) as f64 * spacing, j as f64 * spacing);
-        if demand(b).iter().any(|d| d.abs() > switching.bound) {
+        if reach(b).iter().any(|r| *r > switching.bound) {
             return None;
         }
         let mut first: Option<(f64, usize)> = None;
@@ -473,6 +564,7 @@ impl ExactStepper {
             fill_series(&self.slots[slot].generator, self.fma, rest, &z, series)?;
             if stretch == 0 && leaving_zero(series, &mut switching, &mut fresh) {
                 // A corner starting at rest leaves it the other way: the other pair's series.
+                switching.limit(&series.demands_at(0.0));
                 let law = LinearLaw::SemiActive(k, switching.damping, regions_of(&switching.signs));
                 let slot = self.prepare(car, wk, law, h, speed);
                 let series = self.series.as_deref_mut()?;
@@ -491,6 +583,7 @@ impl ExactStepper {
                     series.add_comfort(&mut sums, theta, rest);
                     done += theta * rest;
                     switching.signs[index] = -switching.signs[index];
+                    switching.limit(&series.demands_at(theta));
                     fresh = [false; 6];
                     fresh[index] = true;
                     self.located += 1;
@@ -645,5 +738,39 @@ mod tests {
         assert!(!switching.clear(&d, &v, &[0.5, 0.0, 70.0, 0.0, 0.0, 0.0]));
         // d + c_max·v = 2,902 N, its margin 2,903 N.
         assert!(!switching.clear(&d, &v, &[0.0, 0.0, 0.0, 0.0, 2903.0, 0.0]));
+    }
+
+    /// A corner off its demand whose demand is past the bound is held to c·|v| (c its
+    /// region's damping); on the demand, or within the bound, |d| is checked as before.
+    #[test]
+    fn a_corner_off_a_demand_past_the_bound_is_held_to_its_damping() {
+        let (c, bound, none) = ([100.0, 5000.0], 1000.0, [0.0; 6]);
+        // Front softest (−d/v = −6,000 < c_min), rear on the demand (−d/v = 500).
+        let (d, v) = ([3000.0, -50.0], [0.5, 0.1]);
+        let softest = Switching::new(c, &d, &v, bound);
+        assert_eq!(softest.held[0], 100.0);
+        assert!(softest.held[1].is_nan() && softest.holding);
+        // c_min·|v| = 50 N, with v's margin of 0.2 m/s 70 N: within.
+        assert!(softest.clear(&d, &v, &none));
+        assert!(softest.clear(&d, &v, &[0.2, 0.0, 0.0, 0.0, 0.0, 0.0]));
+        // Front hardest (−d/v = 10,000 > c_max): c_max·|v| = 1,500 N is past the bound; at
+        // v = 0.19 m/s 950 N is not, but with v's margin of 0.05 m/s 1,200 N is.
+        let (d, v) = ([-3000.0, -50.0], [0.3, 0.1]);
+        let hardest = Switching::new(c, &d, &v, bound);
+        assert_eq!(hardest.held[0], 5000.0);
+        assert!(!hardest.clear(&d, &v, &none));
+        let v = [0.19, 0.1];
+        let hardest = Switching::new(c, &d, &v, bound);
+        assert!(hardest.clear(&d, &v, &none));
+        assert!(!hardest.clear(&d, &v, &[0.05, 0.0, 0.0, 0.0, 0.0, 0.0]));
+        // Front on the demand (−d/v = 3,000) past the bound: its force would be the
+        // saturated demand, which no exact step takes.
+        let (d, v) = ([1500.0, -50.0], [-0.5, 0.1]);
+        let demand = Switching::new(c, &d, &v, bound);
+        assert!(demand.held[0].is_nan() && !demand.holding);
+        assert!(!demand.clear(&d, &v, &none));
+        // Within the bound nothing is held, whatever the region.
+        let (d, v) = ([900.0, -50.0], [0.5, 0.1]);
+        assert!(!Switching::new(c, &d, &v, bound).holding);
     }
 }
