@@ -123,20 +123,14 @@ impl CostateEnds {
         tau: f64,
     ) -> SVector<f64, 8> {
         let minus_a_t = -c.closed_loop().transpose();
-        let parts = super::solver::substeps(tau.max(0.0), 1e-3);
-        let dt = tau.max(0.0) / parts as f64;
-        let mut g = *g;
-        for _ in 0..parts {
-            let mut term = g;
-            for n in 1..60 {
-                term = minus_a_t * term * (dt / n as f64);
-                g += term;
-                if term.amax() <= 1e-17 * g.amax() {
-                    break;
-                }
-            }
+        let columns: [[f64; 8]; 8] = minus_a_t.into();
+        let g = (*g).into();
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the running CPU has just reported AVX2.
+            return unsafe { series_avx2(&columns, g, tau) }.into();
         }
-        g
+        series(&columns, g, tau).into()
     }
 
     /// g from its definition with the front wheel at `front` (m), for a step that has no
@@ -184,6 +178,46 @@ impl CostateEnds {
         }
         g.into()
     }
+}
+
+/// [`CostateEnds::propagate_series`] compiled for AVX2 (4-wide, no fused multiply-add: the
+/// same roundings).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn series_avx2(columns: &[[f64; 8]; 8], g: [f64; 8], tau: f64) -> [f64; 8] {
+    series(columns, g, tau)
+}
+
+/// e^{M·τ}·g by Taylor series on pieces of at most 1 ms, M given by its `columns`, each term
+/// summed until it is below 1e-17 of g (in the largest entries). The product runs as nalgebra's
+/// matrix-vector product does (column by column, a multiply then an add), so the result is
+/// the same to the last bit; 8-wide loops over plain arrays, a quarter of its instructions.
+#[inline(always)]
+fn series(columns: &[[f64; 8]; 8], g: [f64; 8], tau: f64) -> [f64; 8] {
+    let largest = |x: &[f64; 8]| x.iter().fold(0.0, |m: f64, v| m.max(v.abs()));
+    let parts = super::solver::substeps(tau.max(0.0), 1e-3);
+    let dt = tau.max(0.0) / parts as f64;
+    let mut g = g;
+    for _ in 0..parts {
+        let mut term = g;
+        for n in 1..60 {
+            let scale = dt / n as f64;
+            let mut product = columns[0].map(|a| a * term[0]);
+            for (column, &t) in columns.iter().zip(&term).skip(1) {
+                for (p, a) in product.iter_mut().zip(column) {
+                    *p += a * t;
+                }
+            }
+            for ((t, p), gi) in term.iter_mut().zip(product).zip(g.iter_mut()) {
+                *t = p * scale;
+                *gi += *t;
+            }
+            if largest(&term) <= 1e-17 * largest(&g) {
+                break;
+            }
+        }
+    }
+    g
 }
 
 /// Flows e^{−A_clᵀτ} kept for the lengths τ that recur between crossings (the paper bump's
@@ -254,4 +288,54 @@ pub struct Costate {
     pub speed: f64,
     /// g, N·s per unit of M_a's rows (u_ff = M_a·g + window-end terms).
     pub g: [f64; 8],
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The series as nalgebra's products compute it (the code the plain-array loops replaced).
+    fn nalgebra_series(m: &M8, g: &SVector<f64, 8>, tau: f64) -> SVector<f64, 8> {
+        let parts = crate::model::solver::substeps(tau.max(0.0), 1e-3);
+        let dt = tau.max(0.0) / parts as f64;
+        let mut g = *g;
+        for _ in 0..parts {
+            let mut term = g;
+            for n in 1..60 {
+                term = m * term * (dt / n as f64);
+                g += term;
+                if term.amax() <= 1e-17 * g.amax() {
+                    break;
+                }
+            }
+        }
+        g
+    }
+
+    #[test]
+    fn the_costate_series_is_nalgebras_to_the_last_bit_and_the_exponential_to_rounding() {
+        let m = M8::from_fn(|i, j| {
+            let coupling = ((i * 7 + j * 3) % 11) as f64 * 10.0 - 50.0;
+            if i == j { coupling - 200.0 } else { coupling }
+        });
+        let g = SVector::<f64, 8>::from_fn(|i, _| (i as f64 - 3.5) * 0.25);
+        let columns: [[f64; 8]; 8] = m.into();
+        for tau in [0.0, 1e-5, 9e-5, 1e-3, 2.5e-3] {
+            let expected: [f64; 8] = nalgebra_series(&m, &g, tau).into();
+            assert_eq!(series(&columns, g.into(), tau), expected, "tau = {tau}");
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the running CPU has just reported AVX2.
+                let fast = unsafe { series_avx2(&columns, g.into(), tau) };
+                assert_eq!(fast, expected, "tau = {tau} (AVX2)");
+            }
+            // ‖M·τ‖ ≤ 1 on each 1 ms piece: nalgebra's Padé exponential is exact to about
+            // 1e-15 of the result, the series to its 1e-17 cut-off plus roundings.
+            let exact = (m * tau).exp() * g;
+            let scale = exact.amax();
+            for (x, e) in expected.iter().zip(exact.iter()) {
+                assert!((x - e).abs() <= 1e-13 * scale, "tau = {tau}: {x} vs {e}");
+            }
+        }
+    }
 }
