@@ -243,15 +243,26 @@ impl Switching {
         ]
     }
 
+    /// [`Switching::clear_as`] as the checks' `holding` says (for tests).
+    #[cfg(test)]
+    pub(super) fn clear(&self, d: &[f64], v: &[f64], margin: &[f64; 6]) -> bool {
+        if self.holding {
+            self.clear_held(d, v, margin)
+        } else {
+            self.clear_as::<false>(d, v, margin)
+        }
+    }
+
     /// Whether at an end of a sub-interval the demands `d` stay within the bound and every
     /// switching function keeps its sign, clear of 0 by `margin` (and |v| ≥ 1e-9 m/s, so the
     /// projection's rule for tiny v cannot apply there; between the ends a dip below 1e-9 m/s
     /// changes the force by under c_max·1e-9 N). The demand's own bending bound, |d̈| ≤
     /// |(d + c_min·v)¨| + c_min·|v̈|, keeps it within the bound between the ends too; a held
-    /// corner's c·|v| is kept within it by v's.
+    /// corner's c·|v| is kept within it by v's. `HELD`: whether the checks hold a corner (the
+    /// plain steps' checks are compiled without the held corners' tests).
     #[inline(always)]
-    pub(super) fn clear(&self, d: &[f64], v: &[f64], margin: &[f64; 6]) -> bool {
-        if self.holding {
+    fn clear_as<const HELD: bool>(&self, d: &[f64], v: &[f64], margin: &[f64; 6]) -> bool {
+        if HELD {
             return self.clear_held(d, v, margin);
         }
         let s = Self::values(self.damping, d, v);
@@ -613,6 +624,45 @@ impl Discretisation {
         inputs: bool,
         fma: bool,
     ) -> Option<()> {
+        if switching.holding {
+            self.propagate_held(parts, z, sums, start, switching, inputs, fma)
+        } else {
+            self.propagate_as::<false>(parts, z, sums, start, switching, inputs, fma)
+        }
+    }
+
+    /// [`Discretisation::propagate_switching`] for checks that hold a corner: out of the
+    /// plain steps' code.
+    #[cold]
+    #[inline(never)]
+    #[allow(clippy::too_many_arguments)]
+    fn propagate_held(
+        &self,
+        parts: usize,
+        z: &mut [f64; AUGMENTED],
+        sums: &mut [f64; 3],
+        start: ([f64; 2], [f64; 2]),
+        switching: &Switching,
+        inputs: bool,
+        fma: bool,
+    ) -> Option<()> {
+        self.propagate_as::<true>(parts, z, sums, start, switching, inputs, fma)
+    }
+
+    /// The body of [`Discretisation::propagate_switching`], its checks holding a corner
+    /// (`HELD`) or none.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn propagate_as<const HELD: bool>(
+        &self,
+        parts: usize,
+        z: &mut [f64; AUGMENTED],
+        sums: &mut [f64; 3],
+        start: ([f64; 2], [f64; 2]),
+        switching: &Switching,
+        inputs: bool,
+        fma: bool,
+    ) -> Option<()> {
         let carried = !all_zero(&z[COSTATE..]);
         let (mut demand, mut velocity) = start;
         let columns = match (carried, inputs) {
@@ -622,7 +672,7 @@ impl Discretisation {
         };
         for _ in 0..parts {
             let margin = bending_margin(&self.bend, z, columns);
-            let start_clear = switching.clear(&demand, &velocity, &margin);
+            let start_clear = switching.clear_as::<HELD>(&demand, &velocity, &margin);
             let (full, base);
             let mut acc: &[f64] = if carried {
                 full = combine::<WITH_COSTATE, AUGMENTED, FUSED>(&self.fused, z, fma);
@@ -638,7 +688,7 @@ impl Discretisation {
                 [acc[VELOCITY_AT], acc[VELOCITY_AT + 1]],
             );
             let nodes;
-            if !(start_clear && switching.clear(&end.0, &end.1, &margin)) {
+            if !(start_clear && switching.clear_as::<HELD>(&end.0, &end.1, &margin)) {
                 // Too tight to call from the ends: the nodes too, each gap with its margin.
                 let narrow = margin.map(|m| m * CHECK_GAP * CHECK_GAP);
                 nodes = if carried {
@@ -650,7 +700,8 @@ impl Discretisation {
                     let (d, v) = (DEMAND_NODES + 2 * i, VELOCITY_NODES + 2 * i);
                     ([nodes[d], nodes[d + 1]], [nodes[v], nodes[v + 1]])
                 };
-                let clear = |(d, v): ([f64; 2], [f64; 2])| switching.clear(&d, &v, &narrow);
+                let clear =
+                    |(d, v): ([f64; 2], [f64; 2])| switching.clear_as::<HELD>(&d, &v, &narrow);
                 if !(clear((demand, velocity)) && (0..5).all(|i| clear(at(i))) && clear(end)) {
                     return None;
                 }
