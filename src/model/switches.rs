@@ -292,6 +292,12 @@ impl Switching {
     }
 }
 
+/// Runs `f` out of line.
+#[inline(never)]
+fn cold<T>(f: impl FnOnce() -> T) -> T {
+    f()
+}
+
 /// Σ c_n·θ^n.
 #[inline(always)]
 pub(super) fn horner(c: &[f64], theta: f64) -> f64 {
@@ -625,28 +631,11 @@ impl Discretisation {
         fma: bool,
     ) -> Option<()> {
         if switching.holding {
-            self.propagate_held(parts, z, sums, start, switching, inputs, fma)
+            // Out of the plain steps' code.
+            cold(|| self.propagate_as::<true>(parts, z, sums, start, switching, inputs, fma))
         } else {
             self.propagate_as::<false>(parts, z, sums, start, switching, inputs, fma)
         }
-    }
-
-    /// [`Discretisation::propagate_switching`] for checks that hold a corner: out of the
-    /// plain steps' code.
-    #[cold]
-    #[inline(never)]
-    #[allow(clippy::too_many_arguments)]
-    fn propagate_held(
-        &self,
-        parts: usize,
-        z: &mut [f64; AUGMENTED],
-        sums: &mut [f64; 3],
-        start: ([f64; 2], [f64; 2]),
-        switching: &Switching,
-        inputs: bool,
-        fma: bool,
-    ) -> Option<()> {
-        self.propagate_as::<true>(parts, z, sums, start, switching, inputs, fma)
     }
 
     /// The body of [`Discretisation::propagate_switching`], its checks holding a corner
