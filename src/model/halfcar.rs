@@ -89,6 +89,7 @@ impl HalfCar {
 
     /// Time derivative of the mechanical state under actuator forces `u`, road input and an
     /// external pitch moment (N·m, nose up +).
+    #[inline]
     pub fn derivative(
         &self,
         x: &MechState,
