@@ -60,6 +60,7 @@ impl HalfCar {
     }
 
     /// Deflections and forces at both corners.
+    #[inline]
     pub fn corners(&self, x: &MechState, u: &Forces, road: &RoadInput) -> Corners {
         let p = &self.params;
         let (l1, l2) = (p.cg_to_front_axle, p.cg_to_rear_axle);
@@ -208,6 +209,7 @@ impl HalfCar {
     }
 
     /// Relative state `xr = [d1, d2, e1, e2, ż, θ̇, żu1, żu2]` of a mechanical state over a road.
+    #[inline]
     pub fn relative_state(&self, x: &MechState, road: &RoadInput) -> SVector<f64, 8> {
         let c = self.corners(x, &Forces::zeros(), road);
         SVector::from([

@@ -448,7 +448,10 @@ pub(super) fn first_crossing(
                 if first.is_none_or(|(t, _)| hi < t) {
                     first = Some((hi, k));
                 }
-            } else if !clear(k, value) {
+            } else if !(idle[k] || value * switching.signs[k] > margin[k]) {
+                // Past the start a relative velocity may sit below the projection's 1e-9 m/s
+                // at a sample as it may between samples (under c_max·1e-9 N of force either
+                // way): only its sign must be certain there.
                 return None;
             }
         }
@@ -736,6 +739,22 @@ mod tests {
             }
             _ => panic!("no crossing found"),
         }
+    }
+
+    /// v1 = 4.5e-9 − 1.6e-8·θ + 1.6e-8·θ² (m/s) dips to 5e-10, below the projection's
+    /// 1e-9 m/s, at the samples θ = 0.375 … 0.625 without crossing 0 and clear of its bending
+    /// margin (2·1.6e-8·(1/8)²/8 = 6e-11): a step whose velocities decay through 1e-9 m/s
+    /// there is not refused (it was, and took RK4, four times in the bench's 5 s); below
+    /// 1e-9 m/s at the start (not leaving 0) it still is.
+    #[test]
+    fn a_velocity_below_the_projections_threshold_inside_a_stretch_is_not_refused() {
+        let dip = series([&[100.0], &[100.0], &[4.5e-9, -1.6e-8, 1.6e-8], &[1.0]]);
+        assert!(matches!(
+            first_crossing(&dip, &checks(&dip, [0.0, 1000.0]), [false; 6], 8),
+            Some(Crossing::None)
+        ));
+        let low = series([&[100.0], &[100.0], &[5e-10, 1e-12], &[1.0]]);
+        assert!(first_crossing(&low, &checks(&low, [0.0, 1000.0]), [false; 6], 8).is_none());
     }
 
     /// v1 = (θ − 0.5)² + 1e-6 comes within 1e-6 of 0 between samples without crossing: within
