@@ -17,7 +17,7 @@
 //!
 //! fmi2DeSerializeFMUstate checks them in that order and names the first that is wrong.
 //!
-//! The instance owns every state it hands out, in a registry ([`Instance::fmu_states`]); the
+//! The instance owns every state it hands out, in a registry (`Instance::fmu_states`); the
 //! host's `fmi2FMUstate` is only ever compared with the registry's addresses, never read
 //! through, so a freed, foreign or forged pointer is a logged fmi2Error, not a read of memory
 //! that is not ours. The fmi2*FMUstate calls on the instance are in `fmu_state_calls`; this

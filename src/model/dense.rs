@@ -88,7 +88,7 @@ fn from_columns<const R: usize, const K: usize, const C: usize>(
     SMatrix::from_array_storage(nalgebra::ArrayStorage(unsafe { out.assume_init() }))
 }
 
-/// Whether `a` is block upper-triangular with a leading block of [`LEAD`] (its rows from
+/// Whether `a` is block upper-triangular with a leading block of `LEAD` (its rows from
 /// `LEAD` on 0 in the columns before it; never for N ≤ LEAD): products and solves of such
 /// matrices may skip that block ([`mul_triangular`], [`solve`]).
 pub fn is_triangular<const N: usize>(a: &SMatrix<f64, N, N>) -> bool {
@@ -100,7 +100,7 @@ pub fn is_triangular<const N: usize>(a: &SMatrix<f64, N, N>) -> bool {
 }
 
 /// a·b of two matrices that are [`is_triangular`], as [`mul`] would give it (the skipped
-/// terms are products with 0) at about half its work: a column before [`LEAD`] sums the
+/// terms are products with 0) at about half its work: a column before `LEAD` sums the
 /// leading columns of a over their leading rows, a later one those and then the rest whole.
 pub fn mul_triangular<const N: usize>(
     a: &SMatrix<f64, N, N>,

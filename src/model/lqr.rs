@@ -7,7 +7,7 @@ use super::params::LqrWeights;
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 
 /// Relative Riccati residual below which a design is accepted (see
-/// [`PreviewController::riccati_residual`]).
+/// [`PreviewController::riccati_residual`](super::preview::PreviewController::riccati_residual)).
 pub const RICCATI_TOLERANCE: f64 = 1e-9;
 
 type M8 = SMatrix<f64, 8, 8>;

@@ -102,7 +102,7 @@ pub trait Model: Clone + Send + 'static {
     /// Continues from bytes written by [`Model::save`]; Err names what is wrong with them,
     /// and `self` is then left as it was.
     fn restore(&mut self, bytes: &[u8]) -> Result<(), String>;
-    /// `out[i]` = Σ_j ∂unknowns[i]/∂knowns[j] · `dv[j]` at the current time, states and inputs,
+    /// `out[i] = Σ_j ∂unknowns[i]/∂knowns[j] · dv[j]` at the current time, states and inputs,
     /// without changing them. Unknowns are Real slots of outputs or state derivatives, knowns
     /// Real slots of states or inputs; Err names a slot that is neither.
     fn directional_derivative(

@@ -335,7 +335,7 @@ impl PreviewController {
     /// [`set_preview_along`](Self::set_preview_along) for every speed V between `speeds.0` and
     /// `speeds.1` (m/s) at once: the block sums are built for a speed near them and followed
     /// to V by their Taylor expansion in 1/V ([`feedforward_at`](Self::feedforward_at)), so a
-    /// speed ramp rebuilds them only when 1/V leaves the band of ±[`SPEED_BAND`] around the
+    /// speed ramp rebuilds them only when 1/V leaves the band of ±`SPEED_BAND` around the
     /// built one (each 76 ms on a 1 m/s² ramp at 8 m/s), not at every substep. Where the
     /// speeds are unusable for the row table (a standstill, a crawl) or span more than the
     /// band, the preview is prepared at their mid-speed, as for one speed. True when the

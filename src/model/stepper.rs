@@ -38,7 +38,7 @@
 //! it is linear too: u_ff = M_a·g + (window-end forces), with the preview costate g
 //! ([`super::preview_costate`]) appended to the state (8 more columns, ġ = −A_clᵀ·g) and
 //! jumping where a breakpoint enters a window or leaves it at a wheel; a step without the
-//! costate uses only the first [`BASE`] columns, at the cost it had before.
+//! costate uses only the first `BASE` columns, at the cost it had before.
 //!
 //! A ramping speed, saturated stretches and semi-active switches that cannot be decided (a
 //! switching function grazing 0 at a sample, more than 4 in a step)
@@ -270,7 +270,7 @@ pub fn all_zero(x: &[f64]) -> bool {
 /// and fourth powers in the comfort integrals: (1e-32)⁴ = 1e-128) stays a normal number.
 pub const NEGLIGIBLE: f64 = 1e-30;
 
-/// Sets to exactly 0 every `x[i]` with |x[i]| < NEGLIGIBLE·nominal[i] (see [`NEGLIGIBLE`]) and
+/// Sets to exactly 0 every `x[i]` with `|x[i]| < NEGLIGIBLE·nominal[i]` (see [`NEGLIGIBLE`]) and
 /// returns whether every `x[i]` is finite: one pass, 4 states at a time where the CPU has AVX2
 /// (the baseline's 2-wide loop cost 8 instructions a state, a tenth of a passive step).
 #[inline]
@@ -447,7 +447,7 @@ impl Default for Discretisation {
 }
 
 /// The cached exact discretisations of the car under its linear laws, one per key in
-/// [`SLOTS`] slots allocated with the instance (none in a step); rebuilt whenever the
+/// `SLOTS` slots allocated with the instance (none in a step); rebuilt whenever the
 /// parameters change (never serialised).
 #[derive(Debug, Clone)]
 pub struct ExactStepper {
