@@ -1126,12 +1126,6 @@ impl HalfCarModel {
         self.plant.exact.located()
     }
 
-    /// Exact semi-active steps that held a corner off a demand past the actuator's bound (a
-    /// statistic for tests).
-    pub fn steps_held(&self) -> u64 {
-        self.plant.exact.held()
-    }
-
     /// Exact discretisations built so far (a statistic for tests and tools).
     pub fn discretisations_built(&self) -> u64 {
         self.plant.exact.built()

@@ -461,9 +461,6 @@ pub struct ExactStepper {
     built: u64,
     /// Semi-active switches located inside exact steps so far.
     located: u64,
-    /// Exact semi-active steps that held a corner to c·|v| (its demand past the actuator's
-    /// bound, the corner off it: see [`switches::Switching::limit`]) so far.
-    held: u64,
     /// Whether the CPU has AVX2 and FMA, asked once per instance (see [`combine_fma`]).
     fma: bool,
     /// The slot the last prepared step used.
@@ -866,7 +863,6 @@ impl ExactStepper {
             taken: 0,
             built: 0,
             located: 0,
-            held: 0,
             fma: has_fma(),
             last: 0,
             wanted: f64::NAN,
@@ -925,12 +921,6 @@ impl ExactStepper {
     /// Semi-active switches located inside exact steps since the instance was created.
     pub fn located(&self) -> u64 {
         self.located
-    }
-
-    /// Exact semi-active steps that held a corner off a demand past the actuator's bound
-    /// since the instance was created.
-    pub fn held(&self) -> u64 {
-        self.held
     }
 
     /// Forgets the cached discretisations (the car changed).
@@ -1173,7 +1163,6 @@ impl ExactStepper {
             }
             LinearLaw::SemiActive(k, c, _) => {
                 let mut checks = Switching::new(c, &start.0, &start.1, bound);
-                let mut held = checks.holding;
                 let (mut slot, mut start) = (slot, start);
                 for part in 0..parts {
                     let d = &self.slots[slot];
@@ -1198,10 +1187,8 @@ impl ExactStepper {
                             slot = self.prepare(car, wk, law, h, speed);
                         }
                         checks = next;
-                        held |= checks.holding;
                     }
                 }
-                self.held += u64::from(held);
             }
         }
         if carried {
@@ -1244,7 +1231,6 @@ impl ExactStepper {
         // function changes sign inside a piece.
         let mut law = law;
         let mut switching = None;
-        let mut held = false;
         let mut z = [0.0; AUGMENTED];
         z[..8].copy_from_slice(mech);
         z[WK..WK + WK_STATES].copy_from_slice(wk_state);
@@ -1270,9 +1256,7 @@ impl ExactStepper {
                     return None;
                 }
                 let (demand, v, regions) = semi_active_start(car, &k, c, &z);
-                let checks = Switching::new(c, &demand, &v, bound);
-                held |= checks.holding;
-                switching = Some(checks);
+                switching = Some(Switching::new(c, &demand, &v, bound));
                 law = LinearLaw::SemiActive(k, c, regions);
             }
             // Both ends on breakpoints: a whole segment, whose length recurs.
@@ -1329,7 +1313,6 @@ impl ExactStepper {
                             (z, checks) = (end, next);
                             add_sums(&mut sums, more);
                         }
-                        held |= checks.holding;
                         switching = Some(checks);
                         law = LinearLaw::SemiActive(k, c, regions_of(&checks.signs));
                     }
@@ -1373,7 +1356,6 @@ impl ExactStepper {
         }
         costate.copy_from_slice(&z[COSTATE..]);
         self.taken += 1;
-        self.held += u64::from(held);
         Some(ExactStep::from_augmented(&z, sums))
     }
 

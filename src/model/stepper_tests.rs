@@ -613,14 +613,14 @@ fn a_corner_off_a_saturated_demand_steps_exactly() {
     // A 1500 N actuator under the released car's demands (several kN at the start): the
     // corners spend part of the stretch softest or hardest with their demand past the limit,
     // where the force −c·v does not read it and the steps stay exact. Measured: 499 exact
-    // steps, 110 of them holding a corner; 389 exact before the corners were held (a40b3f0).
+    // steps; 389 before the corners were held to c·|v| (a40b3f0), so ≥ 450 fails without.
     let setup = [(slot::ACTUATOR_FORCE_LIMIT, 1500.0)];
     let t_end = 0.5;
     let (exact, peak, m) = released_with(DamperMode::SemiActive, 1e-3, t_end, &setup);
     let fine = rk4_reference_with(DamperMode::SemiActive, 1e-5, t_end, &setup);
-    let (taken, held) = (m.exact_steps(), m.steps_held());
-    eprintln!("exact steps: {taken} of 500, {held} of them holding a corner");
-    assert!(held >= 50 && taken >= 450, "{taken} exact, {held} held");
+    let taken = m.exact_steps();
+    eprintln!("exact steps: {taken} of 500");
+    assert!(taken >= 450, "{taken} exact steps of 500");
     // The reference also stops its substeps at the saturation's kinks.
     assert_within_switching_rk4(&exact, &fine, &peak);
 }

@@ -40,11 +40,6 @@ impl Series {
         z
     }
 
-    /// The demands d1, d2 (N) at θ.
-    pub(super) fn demands_at(&self, theta: f64) -> [f64; 2] {
-        [0, 1].map(|i| horner(&self.signals[i][..self.used], theta))
-    }
-
     /// Adds the comfort integrals over [0, θ·length] to `sums` ([`add_comfort`]).
     pub(super) fn add_comfort(&self, sums: &mut [f64; 3], theta: f64, length: f64) {
         let used = self.used;
@@ -161,71 +156,23 @@ pub(super) enum Crossing {
 
 /// The checks of a semi-active step: the signs its switching functions v, d + c_min·v and
 /// d + c_max·v keep from the step's start (the region pair of the whole step), the dampings
-/// [c_min, c_max] (N·s/m), the bound (N) and the corners it holds to c·|v| instead of |d|
-/// ([`Switching::limit`]).
+/// [c_min, c_max] (N·s/m) and the bound on |d| (N), or on c·|v| for a corner off its demand
+/// ([`Switching::clear_over`]).
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Switching {
     pub(super) damping: [f64; 2],
     pub(super) signs: [f64; 6],
     pub(super) bound: f64,
-    /// Per corner: the damping c (N·s/m) of its region where c·|v| is checked, NaN where
-    /// |d| is (see [`Switching::limit`]).
-    pub(super) held: [f64; 2],
-    /// Whether any corner is held ([`Switching::limit`]).
-    pub(super) holding: bool,
 }
 
 impl Switching {
     /// The checks of a step starting at demands `d` and relative velocities `v`.
     pub(super) fn new(damping: [f64; 2], d: &[f64], v: &[f64], bound: f64) -> Self {
         let signs = Self::values(damping, d, v).map(f64::signum);
-        let mut switching = Self {
+        Self {
             damping,
             signs,
             bound,
-            held: [f64::NAN; 2],
-            holding: false,
-        };
-        if d[0].abs() > bound || d[1].abs() > bound {
-            switching.limit(d);
-        }
-        switching
-    }
-
-    /// Decides, from the demands `d` (N) where the signs last changed, which corners are
-    /// held to c·|v| ≤ bound instead of |d| ≤ bound: those off the demand whose demand is past
-    /// the bound, c being their region's damping (c_min softest, c_max hardest). Their force
-    /// −c·v does not read the demand, which the actuator saturates at ±L; and while
-    /// c·|v| < L, the saturated demand sat(d) is on the same side of −c·v as d is (sat is the
-    /// identity on (−L, L) and keeps sides there), so the region the model takes from sat(d)
-    /// is the one these signs give (softest: −sat(d)/v < c_min; hardest: −sat(d)/v > c_max,
-    /// hence not softest). A corner on the demand needs |d| < L: its force is d.
-    #[cold]
-    #[inline(never)]
-    pub(super) fn limit(&mut self, d: &[f64]) {
-        let regions = regions_of(&self.signs);
-        for i in 0..2 {
-            let c = match regions[i] {
-                _ if d[i].abs() <= self.bound => None,
-                Region::Demand => None,
-                Region::Softest => Some(self.damping[0]),
-                Region::Hardest => Some(self.damping[1]),
-            };
-            self.held[i] = c.unwrap_or(f64::NAN);
-        }
-        self.holding = self.held.iter().any(|c| !c.is_nan());
-    }
-
-    /// How far corner `i` reaches towards the bound (N) at demand `d` and relative velocity
-    /// `v`, with the bending margins of d and v: |d| + M_d, or c·(|v| + M_v) where the corner
-    /// is held to its damping c ([`Switching::limit`]).
-    #[inline(always)]
-    fn reach(&self, i: usize, d: f64, v: f64, margin_d: f64, margin_v: f64) -> f64 {
-        let c = self.held[i];
-        if c.is_nan() {
-            d.abs() + margin_d
-        } else {
-            c * (v.abs() + margin_v)
         }
     }
 
@@ -243,28 +190,13 @@ impl Switching {
         ]
     }
 
-    /// [`Switching::clear_as`] as the checks' `holding` says (for tests).
-    #[cfg(test)]
-    pub(super) fn clear(&self, d: &[f64], v: &[f64], margin: &[f64; 6]) -> bool {
-        if self.holding {
-            self.clear_held(d, v, margin)
-        } else {
-            self.clear_as::<false>(d, v, margin)
-        }
-    }
-
     /// Whether at an end of a sub-interval the demands `d` stay within the bound and every
     /// switching function keeps its sign, clear of 0 by `margin` (and |v| ≥ 1e-9 m/s, so the
     /// projection's rule for tiny v cannot apply there; between the ends a dip below 1e-9 m/s
     /// changes the force by under c_max·1e-9 N). The demand's own bending bound, |d̈| ≤
-    /// |(d + c_min·v)¨| + c_min·|v̈|, keeps it within the bound between the ends too; a held
-    /// corner's c·|v| is kept within it by v's. `HELD`: whether the checks hold a corner (the
-    /// plain steps' checks are compiled without the held corners' tests).
+    /// |(d + c_min·v)¨| + c_min·|v̈|, keeps it within the bound between the ends too.
     #[inline(always)]
-    fn clear_as<const HELD: bool>(&self, d: &[f64], v: &[f64], margin: &[f64; 6]) -> bool {
-        if HELD {
-            return self.clear_held(d, v, margin);
-        }
+    pub(super) fn clear(&self, d: &[f64], v: &[f64], margin: &[f64; 6]) -> bool {
         let s = Self::values(self.damping, d, v);
         (0..2).all(|i| d[i].abs() + margin[2 + i] + self.damping[0] * margin[i] <= self.bound)
             && (0..6).all(|i| {
@@ -273,29 +205,52 @@ impl Switching {
             })
     }
 
-    /// [`Switching::clear`] with a corner held to c·|v| (out of the plain steps' way).
+    /// Whether a sub-interval from demands and relative velocities `a` to `b` keeps its
+    /// region pair where [`Switching::clear`] refuses an end for a demand past the bound:
+    /// every switching function keeps its sign at both ends as there, and each corner either
+    /// keeps |d| within the bound at both ends or is off its demand (softest or hardest) with
+    /// c·|v| within it at both ends (c its region's damping, v's bending margin added). Such
+    /// a corner's force −c·v does not read the demand, which the actuator saturates at ±L;
+    /// and while c·|v| < L the saturated demand sat(d) lies on the same side of −c·v as d
+    /// does (sat is the identity on (−L, L)), so the region the model takes from sat(d) is the
+    /// one these signs give (softest: −sat(d)/v < c_min; hardest: −sat(d)/v > c_max, hence
+    /// not softest). A corner on its demand needs |d| < L: its force is d.
     #[cold]
     #[inline(never)]
-    fn clear_held(&self, d: &[f64], v: &[f64], margin: &[f64; 6]) -> bool {
-        let s = Self::values(self.damping, d, v);
-        (0..2).all(|i| {
-            let margin_d = margin[2 + i] + self.damping[0] * margin[i];
-            self.reach(i, d[i], v[i], margin_d, margin[i]) <= self.bound
-        }) && (0..6).all(|i| self.keeps(&s, margin, i))
+    pub(super) fn clear_over(
+        &self,
+        a: ([f64; 2], [f64; 2]),
+        b: ([f64; 2], [f64; 2]),
+        margin: &[f64; 6],
+    ) -> bool {
+        let keeps = |(d, v): ([f64; 2], [f64; 2])| {
+            let s = Self::values(self.damping, &d, &v);
+            (0..6).all(|i| {
+                let x = s[i] * self.signs[i];
+                x > margin[i] && (i >= 2 || x >= 1e-9)
+            })
+        };
+        let within = |i: usize, (d, _): ([f64; 2], [f64; 2])| {
+            d[i].abs() + margin[2 + i] + self.damping[0] * margin[i] <= self.bound
+        };
+        keeps(a)
+            && keeps(b)
+            && (0..2)
+                .all(|i| (within(i, a) && within(i, b)) || self.holds(i, a.1[i], b.1[i], margin[i]))
     }
 
-    /// Whether switching function `i` of the values `s` keeps its sign clear of `margin`.
-    #[inline(always)]
-    fn keeps(&self, s: &[f64; 6], margin: &[f64; 6], i: usize) -> bool {
-        let x = s[i] * self.signs[i];
-        x > margin[i] && (i >= 2 || x >= 1e-9)
+    /// Whether corner `i` is off its demand under these signs with c·(|v| + `margin_v`)
+    /// within the bound at both relative velocities `va` and `vb` (m/s), c its region's
+    /// damping: its region then does not depend on the demand's saturation in between (see
+    /// [`Switching::clear_over`]).
+    pub(super) fn holds(&self, i: usize, va: f64, vb: f64, margin_v: f64) -> bool {
+        let c = match regions_of(&self.signs)[i] {
+            Region::Demand => return false,
+            Region::Softest => self.damping[0],
+            Region::Hardest => self.damping[1],
+        };
+        c * (va.abs() + margin_v) <= self.bound && c * (vb.abs() + margin_v) <= self.bound
     }
-}
-
-/// Runs `f` out of line.
-#[inline(never)]
-fn cold<T>(f: impl FnOnce() -> T) -> T {
-    f()
 }
 
 /// Σ c_n·θ^n.
@@ -407,27 +362,23 @@ pub(super) fn first_crossing(
             return None;
         }
     }
-    // How far each corner reaches towards the bound at a sample: |d| there, or for a held
-    // corner c·|v| with v's margin between samples (checked at the start too).
-    let reach = |theta: f64| {
-        [0, 1].map(|i| {
-            let at = |row: usize| horner(&series.signals[row][..used], theta);
-            let v = if !switching.held[i].is_nan() {
-                at(2 + i)
-            } else {
-                0.0
-            };
-            switching.reach(i, at(i), v, 0.0, margin[i])
-        })
-    };
-    if switching.holding && reach(0.0).iter().any(|r| *r > switching.bound) {
-        return None;
-    }
+    // Each gap between samples keeps its corners' demands within the bound at both ends, or
+    // holds a corner off its demand by c·|v| ([`Switching::holds`], v's margin added).
+    let signal = |row: usize, theta: f64| horner(&series.signals[row][..used], theta);
+    let signals = |theta: f64| [0, 1, 2, 3].map(|row| signal(row, theta));
+    let mut before = signals(0.0);
     for j in 1..=samples {
         let (a, b) = ((j - 1) as f64 * spacing, j as f64 * spacing);
-        if reach(b).iter().any(|r| *r > switching.bound) {
+        let after = signals(b);
+        let within = |x: &[f64; 4], i: usize| x[i].abs() <= switching.bound;
+        let kept = (0..2).all(|i| {
+            (within(&before, i) && within(&after, i))
+                || switching.holds(i, before[2 + i], after[2 + i], margin[i])
+        });
+        if !kept {
             return None;
         }
+        before = after;
         let mut first: Option<(f64, usize)> = None;
         for (k, c) in s.iter().enumerate() {
             let value = horner(&c[..used], b);
@@ -584,7 +535,6 @@ impl ExactStepper {
             fill_series(&self.slots[slot].generator, self.fma, rest, &z, series)?;
             if stretch == 0 && leaving_zero(series, &mut switching, &mut fresh) {
                 // A corner starting at rest leaves it the other way: the other pair's series.
-                switching.limit(&series.demands_at(0.0));
                 let law = LinearLaw::SemiActive(k, switching.damping, regions_of(&switching.signs));
                 let slot = self.prepare(car, wk, law, h, speed);
                 let series = self.series.as_deref_mut()?;
@@ -603,7 +553,6 @@ impl ExactStepper {
                     series.add_comfort(&mut sums, theta, rest);
                     done += theta * rest;
                     switching.signs[index] = -switching.signs[index];
-                    switching.limit(&series.demands_at(theta));
                     fresh = [false; 6];
                     fresh[index] = true;
                     self.located += 1;
@@ -633,28 +582,6 @@ impl Discretisation {
         inputs: bool,
         fma: bool,
     ) -> Option<()> {
-        if switching.holding {
-            // Out of the plain steps' code.
-            cold(|| self.propagate_as::<true>(parts, z, sums, start, switching, inputs, fma))
-        } else {
-            self.propagate_as::<false>(parts, z, sums, start, switching, inputs, fma)
-        }
-    }
-
-    /// The body of [`Discretisation::propagate_switching`], its checks holding a corner
-    /// (`HELD`) or none.
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn propagate_as<const HELD: bool>(
-        &self,
-        parts: usize,
-        z: &mut [f64; AUGMENTED],
-        sums: &mut [f64; 3],
-        start: ([f64; 2], [f64; 2]),
-        switching: &Switching,
-        inputs: bool,
-        fma: bool,
-    ) -> Option<()> {
         let carried = !all_zero(&z[COSTATE..]);
         let (mut demand, mut velocity) = start;
         let columns = match (carried, inputs) {
@@ -664,7 +591,7 @@ impl Discretisation {
         };
         for _ in 0..parts {
             let margin = bending_margin(&self.bend, z, columns);
-            let start_clear = switching.clear_as::<HELD>(&demand, &velocity, &margin);
+            let start_clear = switching.clear(&demand, &velocity, &margin);
             let (full, base);
             let mut acc: &[f64] = if carried {
                 full = combine::<WITH_COSTATE, AUGMENTED, FUSED>(&self.fused, z, fma);
@@ -680,7 +607,8 @@ impl Discretisation {
                 [acc[VELOCITY_AT], acc[VELOCITY_AT + 1]],
             );
             let nodes;
-            if !(start_clear && switching.clear_as::<HELD>(&end.0, &end.1, &margin)) {
+            let ends_clear = start_clear && switching.clear(&end.0, &end.1, &margin);
+            if !ends_clear && !switching.clear_over((demand, velocity), end, &margin) {
                 // Too tight to call from the ends: the nodes too, each gap with its margin.
                 let narrow = margin.map(|m| m * CHECK_GAP * CHECK_GAP);
                 nodes = if carried {
@@ -692,8 +620,7 @@ impl Discretisation {
                     let (d, v) = (DEMAND_NODES + 2 * i, VELOCITY_NODES + 2 * i);
                     ([nodes[d], nodes[d + 1]], [nodes[v], nodes[v + 1]])
                 };
-                let clear =
-                    |(d, v): ([f64; 2], [f64; 2])| switching.clear_as::<HELD>(&d, &v, &narrow);
+                let clear = |(d, v): ([f64; 2], [f64; 2])| switching.clear(&d, &v, &narrow);
                 if !(clear((demand, velocity)) && (0..5).all(|i| clear(at(i))) && clear(end)) {
                     return None;
                 }
@@ -800,36 +727,31 @@ mod tests {
     }
 
     /// A corner off its demand whose demand is past the bound is held to c·|v| (c its
-    /// region's damping); on the demand, or within the bound, |d| is checked as before.
+    /// region's damping) at both ends of a stretch; on its demand, |d| is checked as before.
     #[test]
     fn a_corner_off_a_demand_past_the_bound_is_held_to_its_damping() {
         let (c, bound, none) = ([100.0, 5000.0], 1000.0, [0.0; 6]);
         // Front softest (−d/v = −6,000 < c_min), rear on the demand (−d/v = 500).
-        let (d, v) = ([3000.0, -50.0], [0.5, 0.1]);
-        let softest = Switching::new(c, &d, &v, bound);
-        assert_eq!(softest.held[0], 100.0);
-        assert!(softest.held[1].is_nan() && softest.holding);
-        // c_min·|v| = 50 N, with v's margin of 0.2 m/s 70 N: within.
-        assert!(softest.clear(&d, &v, &none));
-        assert!(softest.clear(&d, &v, &[0.2, 0.0, 0.0, 0.0, 0.0, 0.0]));
-        // Front hardest (−d/v = 10,000 > c_max): c_max·|v| = 1,500 N is past the bound; at
-        // v = 0.19 m/s 950 N is not, but with v's margin of 0.05 m/s 1,200 N is.
-        let (d, v) = ([-3000.0, -50.0], [0.3, 0.1]);
-        let hardest = Switching::new(c, &d, &v, bound);
-        assert_eq!(hardest.held[0], 5000.0);
-        assert!(!hardest.clear(&d, &v, &none));
-        let v = [0.19, 0.1];
-        let hardest = Switching::new(c, &d, &v, bound);
-        assert!(hardest.clear(&d, &v, &none));
-        assert!(!hardest.clear(&d, &v, &[0.05, 0.0, 0.0, 0.0, 0.0, 0.0]));
+        let a = ([3000.0, -50.0], [0.5, 0.1]);
+        let softest = Switching::new(c, &a.0, &a.1, bound);
+        assert!(!softest.clear(&a.0, &a.1, &none), "|d| is past the bound");
+        // c_min·|v| = 50 N, with v's margin of 0.2 m/s 70 N: within, whatever d does.
+        let b = ([5000.0, -40.0], [0.4, 0.1]);
+        assert!(softest.clear_over(a, b, &none));
+        assert!(softest.clear_over(a, b, &[0.2, 0.0, 0.0, 0.0, 0.0, 0.0]));
+        // Front hardest (−d/v = 15,789 > c_max): c_max·|v| = 950 N at 0.19 m/s, within; with
+        // v's margin of 0.05 m/s 1,200 N, and at 0.3 m/s 1,500 N, not.
+        let a = ([-3000.0, -50.0], [0.19, 0.1]);
+        let hardest = Switching::new(c, &a.0, &a.1, bound);
+        assert!(hardest.clear_over(a, a, &none));
+        assert!(!hardest.clear_over(a, a, &[0.05, 0.0, 0.0, 0.0, 0.0, 0.0]));
+        let b = ([-3000.0, -50.0], [0.3, 0.1]);
+        assert!(!hardest.clear_over(a, b, &none));
         // Front on the demand (−d/v = 3,000) past the bound: its force would be the
         // saturated demand, which no exact step takes.
-        let (d, v) = ([1500.0, -50.0], [-0.5, 0.1]);
-        let demand = Switching::new(c, &d, &v, bound);
-        assert!(demand.held[0].is_nan() && !demand.holding);
-        assert!(!demand.clear(&d, &v, &none));
-        // Within the bound nothing is held, whatever the region.
-        let (d, v) = ([900.0, -50.0], [0.5, 0.1]);
-        assert!(!Switching::new(c, &d, &v, bound).holding);
+        let a = ([1500.0, -50.0], [-0.5, 0.1]);
+        let demand = Switching::new(c, &a.0, &a.1, bound);
+        assert!(!demand.holds(0, -0.5, -0.5, 0.0));
+        assert!(!demand.clear_over(a, a, &none));
     }
 }

@@ -208,18 +208,18 @@ def test_comfort_integrals_match_reference(unzipped, model_description, mode, st
 # step takes RK4 substeps of 0.1 ms that stop at the road's kinks and at each switch (located
 # to 1e-13 of a substep), so the runs differ by RK4's own error on the stretches it covers,
 # which depend on h: its local error on the fastest mode it meets (the Wk filter's 100 Hz
-# poles, |lambda| = 628 1/s) is (h|lambda|)^5/5! = 8e-9 relative per substep. Where the
-# semi-active damper's corners are off a saturated demand the steps of 0.1 to 10 ms are exact,
-# while the 50 ms step over the bump (550 road segments, more than an exact step splits at) is
-# RK4's: the runs then differ by RK4's own error over the bump, 1.1e-7 of Wk state 4 at 0.15 s
-# (RK4 at 0.1 ms against RK4 at 10 us, which agrees with the exact steps to 5e-10); measured
-# 1.2e-7 semi_active, 3.6e-9 self_tuning (1.4e-8 semi_active while those steps were RK4's too;
-# 9e-5 and 3e-5 while the switches were not located). 3e-7 of a peak bounds the runs. That is
-# issue 8 item 3's exception ("except where saturation switches lie inside a step"). Passive has no switch: its runs agree to
+# poles, |lambda| = 628 1/s) is (h|lambda|)^5/5! = 8e-9 relative per substep, and 1e-7 of a
+# peak bounds the runs (measured 8.9e-9 semi_active, 3.6e-9 self_tuning, in a Wk state; 1.4e-8
+# semi_active at ce16d8e; 9e-5 and 3e-5 while the switches were not located). Where a
+# semi-active corner is off a demand past the actuator's limit the steps stay exact (its
+# region is held by c*|v| instead); while only the 0.1-10 ms steps were, the 50 ms step over
+# the bump still being RK4's, the runs differed by that RK4's own error there, 1.2e-7 of Wk
+# state 4 at 0.15 s. That is issue 8 item 3's exception ("except where saturation switches
+# lie inside a step"). Passive has no switch: its runs agree to
 # rounding, and to the item's 1e-12 of each peak, because the exact step keeps e^{Fh} - I
 # (not e^{Fh}, whose rounding recurs identically in every step and added up to 3e-12 over
 # 50,000 steps of 0.1 ms) and sums the travelled distance with its rounding carried.
-INDEPENDENCE_WITH_SWITCHES = 3e-7
+INDEPENDENCE_WITH_SWITCHES = 1e-7
 EXACT_MODES = {"passive"}
 
 
