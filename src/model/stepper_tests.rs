@@ -230,11 +230,11 @@ fn most_semi_active_steps_on_the_paper_bump_are_exact() {
         "semi_active steps on RK4 over 5 s at 1 ms: {:.1} %",
         100.0 * share
     );
-    // 1.9 % at 7e0b9c2 (2.3 % at 501f998): the 89 steps before the bump where the car rests
-    // and only its costate moves (not the stepper's), and the RK4 fallback's 5 (a demand
-    // saturating inside a step or on a corner's demand; 28 before the corners off a saturated
-    // demand were held and velocities below 1e-9 m/s at samples accepted). 5 % catches a
-    // check that starts refusing steps it held.
+    // 1.9 % at dab165b (2.3 % at 501f998): the 89 steps before the bump where the car rests
+    // and only its costate moves (not the stepper's), and the RK4 fallback's 4 (a corner on
+    // a saturated demand; 28 before the corners off a saturated demand were held and
+    // velocities below 1e-9 m/s at samples accepted). 5 % catches a check that starts
+    // refusing steps it held.
     assert!(share < 0.05, "{:.1} % of steps on RK4", 100.0 * share);
 }
 
