@@ -197,12 +197,25 @@ impl Switching {
     /// |(d + c_min·v)¨| + c_min·|v̈|, keeps it within the bound between the ends too.
     #[inline(always)]
     pub(super) fn clear(&self, d: &[f64], v: &[f64], margin: &[f64; 6]) -> bool {
+        (0..2).all(|i| self.within(i, d, margin)) && self.keeps(d, v, margin)
+    }
+
+    /// Whether corner `i`'s demand `d` (N), with its bending margin from `margin`, is within
+    /// the bound ([`Switching::clear`]).
+    #[inline(always)]
+    fn within(&self, i: usize, d: &[f64], margin: &[f64; 6]) -> bool {
+        d[i].abs() + margin[2 + i] + self.damping[0] * margin[i] <= self.bound
+    }
+
+    /// Whether every switching function at demands `d` and relative velocities `v` keeps its
+    /// sign clear of `margin` (and |v| ≥ 1e-9 m/s: see [`Switching::clear`]).
+    #[inline(always)]
+    fn keeps(&self, d: &[f64], v: &[f64], margin: &[f64; 6]) -> bool {
         let s = Self::values(self.damping, d, v);
-        (0..2).all(|i| d[i].abs() + margin[2 + i] + self.damping[0] * margin[i] <= self.bound)
-            && (0..6).all(|i| {
-                let x = s[i] * self.signs[i];
-                x > margin[i] && (i >= 2 || x >= 1e-9)
-            })
+        (0..6).all(|i| {
+            let x = s[i] * self.signs[i];
+            x > margin[i] && (i >= 2 || x >= 1e-9)
+        })
     }
 
     /// Whether a sub-interval from demands and relative velocities `a` to `b` keeps its
@@ -223,20 +236,12 @@ impl Switching {
         b: ([f64; 2], [f64; 2]),
         margin: &[f64; 6],
     ) -> bool {
-        let keeps = |(d, v): ([f64; 2], [f64; 2])| {
-            let s = Self::values(self.damping, &d, &v);
-            (0..6).all(|i| {
-                let x = s[i] * self.signs[i];
-                x > margin[i] && (i >= 2 || x >= 1e-9)
+        self.keeps(&a.0, &a.1, margin)
+            && self.keeps(&b.0, &b.1, margin)
+            && (0..2).all(|i| {
+                (self.within(i, &a.0, margin) && self.within(i, &b.0, margin))
+                    || self.holds(i, a.1[i], b.1[i], margin[i])
             })
-        };
-        let within = |i: usize, (d, _): ([f64; 2], [f64; 2])| {
-            d[i].abs() + margin[2 + i] + self.damping[0] * margin[i] <= self.bound
-        };
-        keeps(a)
-            && keeps(b)
-            && (0..2)
-                .all(|i| (within(i, a) && within(i, b)) || self.holds(i, a.1[i], b.1[i], margin[i]))
     }
 
     /// Whether corner `i` is off its demand under these signs with c·(|v| + `margin_v`)
@@ -364,16 +369,16 @@ pub(super) fn first_crossing(
     }
     // Each gap between samples keeps its corners' demands within the bound at both ends, or
     // holds a corner off its demand by c·|v| ([`Switching::holds`], v's margin added).
+    // The velocities are summed only where a demand is past the bound.
     let signal = |row: usize, theta: f64| horner(&series.signals[row][..used], theta);
-    let signals = |theta: f64| [0, 1, 2, 3].map(|row| signal(row, theta));
-    let mut before = signals(0.0);
+    let within = |d: f64| d.abs() <= switching.bound;
+    let mut before = [0, 1].map(|i| signal(i, 0.0));
     for j in 1..=samples {
         let (a, b) = ((j - 1) as f64 * spacing, j as f64 * spacing);
-        let after = signals(b);
-        let within = |x: &[f64; 4], i: usize| x[i].abs() <= switching.bound;
+        let after = [0, 1].map(|i| signal(i, b));
         let kept = (0..2).all(|i| {
-            (within(&before, i) && within(&after, i))
-                || switching.holds(i, before[2 + i], after[2 + i], margin[i])
+            (within(before[i]) && within(after[i]))
+                || switching.holds(i, signal(2 + i, a), signal(2 + i, b), margin[i])
         });
         if !kept {
             return None;
