@@ -26,6 +26,9 @@ pub(super) struct Series {
     weighted: [f64; TAYLOR_TERMS],
     /// [d1, d2, v1, v2].
     signals: [[f64; TAYLOR_TERMS]; 4],
+    /// The switching functions and demands under the stretch's dampings, term by term (the
+    /// first `used` set by [`Series::set_lanes`]).
+    lanes: Lanes,
 }
 
 impl Series {
@@ -52,19 +55,15 @@ impl Series {
         );
     }
 
-    /// The coefficients of the six switching functions ([`Switching::values`]).
-    pub(super) fn switching(&self, c: [f64; 2]) -> [[f64; TAYLOR_TERMS]; 6] {
+    /// Sets [`Series::lanes`] from the signals for the dampings `c` (N·s/m).
+    pub(super) fn set_lanes(&mut self, c: [f64; 2]) {
         let [d1, d2, v1, v2] = &self.signals;
-        let mut s = [[0.0; TAYLOR_TERMS]; 6];
-        for n in 0..self.used {
-            s[0][n] = v1[n];
-            s[1][n] = v2[n];
-            s[2][n] = d1[n] + c[0] * v1[n];
-            s[3][n] = d2[n] + c[0] * v2[n];
-            s[4][n] = d1[n] + c[1] * v1[n];
-            s[5][n] = d2[n] + c[1] * v2[n];
+        for (n, term) in self.lanes.terms[..self.used].iter_mut().enumerate() {
+            let s = Switching::values(c, &[d1[n], d2[n]], &[v1[n], v2[n]]);
+            term[..6].copy_from_slice(&s);
+            term[DEMAND_LANE] = d1[n];
+            term[DEMAND_LANE + 1] = d2[n];
         }
-        s
     }
 
     /// A buffer for a series (allocated with the instance: 11 kB).
@@ -76,6 +75,9 @@ impl Series {
             heave: [0.0; TAYLOR_TERMS],
             weighted: [0.0; TAYLOR_TERMS],
             signals: [[0.0; TAYLOR_TERMS]; 4],
+            lanes: Lanes {
+                terms: [[0.0; 8]; TAYLOR_TERMS],
+            },
         })
     }
 }
@@ -89,6 +91,7 @@ pub(super) fn fill_series(
     fma: bool,
     length: f64,
     z: &[f64; AUGMENTED],
+    damping: [f64; 2],
     out: &mut Series,
 ) -> Option<()> {
     let carried = !all_zero(&z[COSTATE..]);
@@ -140,6 +143,7 @@ pub(super) fn fill_series(
         if !going {
             out.used = n + 1;
             out.states = n + 2;
+            out.set_lanes(damping);
             return Some(());
         }
     }
@@ -340,67 +344,64 @@ pub(super) fn first_crossing(
     fresh: [bool; 6],
     samples: usize,
 ) -> Option<Crossing> {
-    let s = series.switching(switching.damping);
+    let lanes = &series.lanes;
     let used = series.used;
     let spacing = 1.0 / samples as f64;
     let mut margin = [0.0; 6];
-    for (m, c) in margin.iter_mut().zip(&s) {
-        *m = bending_bound(&c[..used]) * spacing * spacing / 8.0;
+    let bending = lanes.bending_bounds(used);
+    for (m, b) in margin.iter_mut().zip(bending) {
+        *m = b * spacing * spacing / 8.0;
     }
     // A function 0 throughout (a corner at rest) never switches: its force is 0 either way.
-    let idle = s.map(|c| c[..used].iter().all(|&x| x == 0.0));
+    let idle = lanes.idle(used);
     // A velocity leaving 0 may stay below the projection's 1e-9 m/s for a while: there the
     // law's force and the projection's differ by under c_max·1e-9 N, as between samples.
     let clear = |k: usize, value: f64| {
         let x = value * switching.signs[k];
         idle[k] || (x > margin[k] && (k >= 2 || fresh[k] || x >= 1e-9))
     };
-    for (k, c) in s.iter().enumerate() {
+    for k in 0..6 {
         if idle[k] {
             continue;
         }
         if fresh[k] {
-            if !leaves_zero(&c[..used], switching.signs[k], spacing) {
+            if !leaves_zero(
+                &lanes.function(k, used)[..used],
+                switching.signs[k],
+                spacing,
+            ) {
                 return None;
             }
-        } else if !clear(k, c[0]) {
+        } else if !clear(k, lanes.terms[0][k]) {
             return None;
         }
     }
     // Each gap between samples keeps its corners' demands within the bound at both ends, or
     // holds a corner off its demand by c·|v| ([`Switching::holds`], v's margin added).
     // The velocities are summed only where a demand is past the bound.
-    let signal = |row: usize, theta: f64| horner(&series.signals[row][..used], theta);
+    let velocity = |i: usize, theta: f64| horner(&series.signals[2 + i][..used], theta);
     let within = |d: f64| d.abs() <= switching.bound;
-    let mut before = [0, 1].map(|i| signal(i, 0.0));
+    let mut before = lanes.at(used, 0.0);
     for j in 1..=samples {
         let (a, b) = ((j - 1) as f64 * spacing, j as f64 * spacing);
-        let after = [0, 1].map(|i| signal(i, b));
+        let after = lanes.at(used, b);
         let kept = (0..2).all(|i| {
-            (within(before[i]) && within(after[i]))
-                || switching.holds(i, signal(2 + i, a), signal(2 + i, b), margin[i])
+            (within(before[DEMAND_LANE + i]) && within(after[DEMAND_LANE + i]))
+                || switching.holds(i, velocity(i, a), velocity(i, b), margin[i])
         });
         if !kept {
             return None;
         }
+        let before_values = before;
         before = after;
         let mut first: Option<(f64, usize)> = None;
-        for (k, c) in s.iter().enumerate() {
-            let value = horner(&c[..used], b);
+        for k in 0..6 {
+            let value = after[k];
             if !idle[k] && value * switching.signs[k] < 0.0 {
-                // Bisection between a (old sign, certified) and b (new sign).
-                let (mut lo, mut hi) = (a, b);
-                for _ in 0..64 {
-                    let mid = 0.5 * (lo + hi);
-                    if mid <= lo || mid >= hi {
-                        break;
-                    }
-                    if horner(&c[..used], mid) * switching.signs[k] < 0.0 {
-                        hi = mid;
-                    } else {
-                        lo = mid;
-                    }
-                }
+                let c = lanes.function(k, used);
+                let sign = switching.signs[k];
+                let f = |theta: f64| horner(&c[..used], theta) * sign;
+                let hi = sign_change(f, (a, before_values[k] * sign), (b, value * sign));
                 if first.is_none_or(|(t, _)| hi < t) {
                     first = Some((hi, k));
                 }
@@ -416,6 +417,112 @@ pub(super) fn first_crossing(
         }
     }
     Some(Crossing::None)
+}
+
+/// The point just past the sign change of `f` between `lo` (f ≥ 0 there) and `hi` (f < 0),
+/// each given with its value: the bracket is narrowed until its ends are neighbouring
+/// doubles, and its upper end returned (f < 0 there, f ≥ 0 at the double below). Regula
+/// falsi with the Illinois rule (the end kept twice running has its value halved), which
+/// converges superlinearly on these smooth polynomials, each point kept a few units in the
+/// last place inside the bracket, and a bisection wherever that leaves no room or the
+/// bracket failed to halve over two steps: a few evaluations where bisection takes about 50.
+fn sign_change(f: impl Fn(f64) -> f64, lo: (f64, f64), hi: (f64, f64)) -> f64 {
+    let ((mut lo, mut f_lo), (mut hi, mut f_hi)) = (lo, hi);
+    let mut kept = 0i32;
+    let mut width = hi - lo;
+    for step in 0..200 {
+        let half = 0.5 * (lo + hi);
+        if half <= lo || half >= hi {
+            break;
+        }
+        let mut mid = lo + f_lo / (f_lo - f_hi) * (hi - lo);
+        if step % 2 == 1 {
+            // Every second step the bracket must have halved, or the next point bisects.
+            if hi - lo > 0.5 * width {
+                mid = half;
+            }
+            width = hi - lo;
+        }
+        // At least a few units in the last place from either end: an end that has reached
+        // the root draws the interpolation onto itself, and this step then lands the next
+        // point just across it (Brent's minimum step).
+        let least = 4.0 * f64::EPSILON * lo.abs().max(hi.abs());
+        mid = mid.max(lo + least).min(hi - least);
+        if !(mid > lo && mid < hi) {
+            mid = half;
+        }
+        let value = f(mid);
+        if value < 0.0 {
+            (hi, f_hi) = (mid, value);
+            if kept < 0 {
+                f_lo *= 0.5;
+            }
+            kept = kept.min(0) - 1;
+        } else {
+            (lo, f_lo) = (mid, value);
+            if kept > 0 {
+                f_hi *= 0.5;
+            }
+            kept = kept.max(0) + 1;
+        }
+    }
+    hi
+}
+
+/// Where the front demand's lane starts in [`Lanes`] (after the six switching functions).
+const DEMAND_LANE: usize = 6;
+
+/// The six switching functions and the two demands of a series, coefficient by coefficient:
+/// `terms[n]` holds the eight coefficients of θ^n, so that one Horner pass evaluates all
+/// eight at a sample with the same operations, in the same order, as eight passes would.
+#[derive(Debug, Clone)]
+struct Lanes {
+    terms: [[f64; 8]; TAYLOR_TERMS],
+}
+
+impl Lanes {
+    /// The eight polynomials at θ (switching functions, then the demands).
+    #[inline(always)]
+    fn at(&self, used: usize, theta: f64) -> [f64; 8] {
+        let mut p = [0.0; 8];
+        for term in self.terms[..used].iter().rev() {
+            for (pi, ci) in p.iter_mut().zip(term) {
+                *pi = *pi * theta + ci;
+            }
+        }
+        p
+    }
+
+    /// The switching functions' bending bounds ([`bending_bound`]).
+    fn bending_bounds(&self, used: usize) -> [f64; 6] {
+        let mut b = [0.0; 6];
+        for (term, k) in self.terms[..used].iter().zip(&BENDING) {
+            for (bi, ci) in b.iter_mut().zip(term) {
+                *bi += k * ci.abs();
+            }
+        }
+        b
+    }
+
+    /// Which switching functions are 0 in every coefficient.
+    fn idle(&self, used: usize) -> [bool; 6] {
+        let mut idle = [true; 6];
+        for term in &self.terms[..used] {
+            for (i, ci) in idle.iter_mut().zip(term) {
+                *i &= *ci == 0.0;
+            }
+        }
+        idle
+    }
+
+    /// The coefficients of switching function `k` (the first `used` of them set).
+    fn function(&self, k: usize, used: usize) -> [f64; TAYLOR_TERMS] {
+        let mut c = [0.0; TAYLOR_TERMS];
+        for (ci, term) in c.iter_mut().zip(&self.terms[..used]) {
+            *ci = term[k];
+        }
+        c
+    }
 }
 
 /// The first coefficient after the constant one that is not 0: s(θ) − s(0) ≈ c_m·θ^m near 0.
@@ -533,17 +640,19 @@ impl ExactStepper {
         let (mut z, mut sums, mut done) = (*z, [0.0; 3], 0.0);
         let mut fresh = [false; 6];
         for stretch in 0..=MAX_SWITCHES {
-            let law = LinearLaw::SemiActive(k, switching.damping, regions_of(&switching.signs));
-            let slot = self.prepare(car, wk, law, h, speed);
             let rest = length - done;
-            let series = self.series.as_deref_mut()?;
-            fill_series(&self.slots[slot].generator, self.fma, rest, &z, series)?;
+            let stretch_of = |this: &mut Self, switching: &Switching| {
+                let law = LinearLaw::SemiActive(k, switching.damping, regions_of(&switching.signs));
+                let slot = this.prepare(car, wk, law, h, speed);
+                let series = this.series.as_deref_mut()?;
+                let g = &this.slots[slot].generator;
+                fill_series(g, this.fma, rest, &z, switching.damping, series)
+            };
+            stretch_of(self, &switching)?;
+            let series = self.series.as_deref()?;
             if stretch == 0 && leaving_zero(series, &mut switching, &mut fresh) {
                 // A corner starting at rest leaves it the other way: the other pair's series.
-                let law = LinearLaw::SemiActive(k, switching.damping, regions_of(&switching.signs));
-                let slot = self.prepare(car, wk, law, h, speed);
-                let series = self.series.as_deref_mut()?;
-                fill_series(&self.slots[slot].generator, self.fma, rest, &z, series)?;
+                stretch_of(self, &switching)?;
             }
             let series = self.series.as_deref()?;
             let samples = crate::model::solver::substeps(rest, SAMPLE_SPACING);
@@ -643,12 +752,14 @@ mod tests {
     use super::*;
 
     /// A series with the given demand and relative velocity polynomials in θ (coefficients).
-    fn series(signals: [&[f64]; 4]) -> Box<Series> {
+    /// (Its lanes for the dampings `damping`, N·s/m.)
+    fn series(signals: [&[f64]; 4], damping: [f64; 2]) -> Box<Series> {
         let mut s = Series::buffer();
         s.used = signals.iter().map(|c| c.len()).max().unwrap();
         for (row, c) in s.signals.iter_mut().zip(signals) {
             row[..c.len()].copy_from_slice(c);
         }
+        s.set_lanes(damping);
         s
     }
 
@@ -661,7 +772,7 @@ mod tests {
     /// 0.45 to rounding, just past the function's own root.
     #[test]
     fn the_first_sign_change_is_located_to_rounding() {
-        let s = series([&[100.0], &[100.0], &[0.45, -1.0], &[1.0]]);
+        let s = series([&[100.0], &[100.0], &[0.45, -1.0], &[1.0]], [0.0, 1000.0]);
         let checks = checks(&s, [0.0, 1000.0]);
         match first_crossing(&s, &checks, [false; 6], 8) {
             Some(Crossing::At { theta, index }) => {
@@ -680,13 +791,62 @@ mod tests {
     /// 1e-9 m/s at the start (not leaving 0) it still is.
     #[test]
     fn a_velocity_below_the_projections_threshold_inside_a_stretch_is_not_refused() {
-        let dip = series([&[100.0], &[100.0], &[4.5e-9, -1.6e-8, 1.6e-8], &[1.0]]);
+        let dip = series(
+            [&[100.0], &[100.0], &[4.5e-9, -1.6e-8, 1.6e-8], &[1.0]],
+            [0.0, 1000.0],
+        );
         assert!(matches!(
             first_crossing(&dip, &checks(&dip, [0.0, 1000.0]), [false; 6], 8),
             Some(Crossing::None)
         ));
-        let low = series([&[100.0], &[100.0], &[5e-10, 1e-12], &[1.0]]);
+        let low = series([&[100.0], &[100.0], &[5e-10, 1e-12], &[1.0]], [0.0, 1000.0]);
         assert!(first_crossing(&low, &checks(&low, [0.0, 1000.0]), [false; 6], 8).is_none());
+    }
+
+    /// The sign change of polynomials with a simple root, a root of order 3 and one near an
+    /// end, from brackets as `first_crossing` gives them: neighbouring doubles (f < 0 at the
+    /// returned point, f ≥ 0 at the double below), for the simple roots the ones bisection
+    /// finds, in at most 12 evaluations where bisection takes about 50 (3 for the line, 10
+    /// for the others when written). A triple root's rounding noise changes sign many times
+    /// within a few units in the last place: there bisection may settle on another such pair.
+    #[test]
+    fn a_sign_change_is_narrowed_to_neighbouring_doubles_in_few_evaluations() {
+        let cases: [(&[f64], f64, f64, bool); 4] = [
+            (&[0.45, -1.0], 0.375, 0.5, true),
+            (&[0.3, -0.2, -1.5, 0.4], 0.25, 0.5, true),
+            (
+                &[0.125f64.powi(3), -3.0 * 0.125 * 0.125, 3.0 * 0.125, -1.0],
+                0.0,
+                0.25,
+                false,
+            ),
+            (&[1e-3, -1.0, 5.0], 0.0, 0.125, true),
+        ];
+        for (c, a, b, simple) in cases {
+            let calls = std::cell::Cell::new(0);
+            let f = |t: f64| {
+                calls.set(calls.get() + 1);
+                horner(c, t)
+            };
+            let hi = sign_change(f, (a, horner(c, a)), (b, horner(c, b)));
+            let (mut lo, mut top) = (a, b);
+            while 0.5 * (lo + top) > lo && 0.5 * (lo + top) < top {
+                let mid = 0.5 * (lo + top);
+                if horner(c, mid) < 0.0 {
+                    top = mid
+                } else {
+                    lo = mid
+                }
+            }
+            if simple {
+                assert_eq!(hi, top, "{c:?}");
+            }
+            assert!(
+                horner(c, hi) < 0.0 && horner(c, hi.next_down()) >= 0.0,
+                "{c:?}"
+            );
+            assert!(calls.get() <= 12, "{c:?}: {} evaluations", calls.get());
+        }
     }
 
     /// v1 = (θ − 0.5)² + 1e-6 comes within 1e-6 of 0 between samples without crossing: within
@@ -694,9 +854,12 @@ mod tests {
     /// either way (RK4 takes it); one that stays clear of its margin passes as no crossing.
     #[test]
     fn a_near_touch_is_left_undecided_and_a_clear_function_passes() {
-        let touch = series([&[100.0], &[100.0], &[0.250001, -1.0, 1.0], &[1.0]]);
+        let touch = series(
+            [&[100.0], &[100.0], &[0.250001, -1.0, 1.0], &[1.0]],
+            [0.0, 1.0],
+        );
         assert!(first_crossing(&touch, &checks(&touch, [0.0, 1.0]), [false; 6], 8).is_none());
-        let clear = series([&[100.0], &[100.0], &[0.3, -1.0, 1.0], &[1.0]]);
+        let clear = series([&[100.0], &[100.0], &[0.3, -1.0, 1.0], &[1.0]], [0.0, 1.0]);
         assert!(matches!(
             first_crossing(&clear, &checks(&clear, [0.0, 1.0]), [false; 6], 8),
             Some(Crossing::None)
