@@ -660,9 +660,13 @@ fn rows_at<const R: usize, const N: usize, const P: usize>(
             *l = l.max(t.abs());
             going |= t.abs() > TAYLOR_TOLERANCE * *l;
         }
+        // A point at τ = 0 (the sub-interval's start) is its first term alone: the later ones
+        // would add term·0 to it.
         for ((sum, power), ratio) in sums.iter_mut().zip(&mut powers).zip(ratios) {
-            *power *= ratio;
-            add(sum, &term, *power);
+            if ratio != 0.0 {
+                *power *= ratio;
+                add(sum, &term, *power);
+            }
         }
         if bending && n >= 2 {
             // term = c·F^n·τ_max^n/n!: times n(n−1)/τ_max² it is c·F^n·τ_max^(n−2)/(n−2)!.
@@ -670,7 +674,7 @@ fn rows_at<const R: usize, const N: usize, const P: usize>(
             for ((d2, lag), ratio) in second.iter_mut().zip(&mut lagged).zip(ratios) {
                 if n == 2 {
                     *d2 = term * weight;
-                } else {
+                } else if ratio != 0.0 {
                     add(d2, &term, weight * *lag);
                 }
                 *lag *= ratio;

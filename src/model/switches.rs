@@ -32,6 +32,18 @@ pub(super) struct Series {
 }
 
 impl Series {
+    /// The state at the stretch's end, θ = 1: the terms summed as [`Series::state_at`] sums
+    /// them, without its multiplications by 1 (exact), so to the same bits.
+    pub(super) fn end_state(&self) -> [f64; AUGMENTED] {
+        let mut z = self.terms[self.states - 1];
+        for term in self.terms[..self.states - 1].iter().rev() {
+            for (zi, ti) in z.iter_mut().zip(term) {
+                *zi += ti;
+            }
+        }
+        z
+    }
+
     /// The state at θ.
     pub(super) fn state_at(&self, theta: f64) -> [f64; AUGMENTED] {
         let mut z = self.terms[self.states - 1];
@@ -658,7 +670,7 @@ impl ExactStepper {
             let samples = crate::model::solver::substeps(rest, SAMPLE_SPACING);
             match first_crossing(series, &switching, fresh, samples)? {
                 Crossing::None => {
-                    let end = series.state_at(1.0);
+                    let end = series.end_state();
                     series.add_comfort(&mut sums, 1.0, rest);
                     return Some((end, sums, switching));
                 }
