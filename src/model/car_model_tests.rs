@@ -1246,18 +1246,19 @@ fn a_state_saved_inside_the_preview_window_continues_to_rounding() {
 }
 
 #[test]
-fn a_semi_active_car_before_the_bump_stays_at_rest_and_carries_its_costate() {
+fn a_semi_active_car_before_the_bump_stays_at_rest_then_carries_its_costate() {
     // While the bump is in the preview window but not yet under a wheel, the semi-active
     // damper has v = 0 and exerts no force whatever the preview demands (damper::semi_active):
-    // the car must stay exactly at rest, and the costate it carries must still give the
-    // kernel-table path's feed-forward (bound 1e-9 of the peak, as for the self-tuning
-    // costate above). Then over the bump most window steps must be exact pieces.
+    // the car must stay exactly at rest, and carries no costate (it moves nothing yet). Once
+    // the car moves, the costate built where it starts and carried from step to step must
+    // give the kernel-table path's feed-forward (bound 1e-9 of the peak, as for the
+    // self-tuning costate above), and most window steps must be exact pieces.
     let mut m = model(DamperMode::SemiActive, Road::paper_bump());
     let mut table = m.plant.controller.clone().unwrap();
     let preview = m.plant.control.preview_distance;
     table.set_preview_on(&m.plant.road, V, preview, m.plant.car.params.wheelbase());
     let first = m.plant.rough.unwrap().0;
-    let (mut worst, mut peak, mut at_rest) = (0.0_f64, 0.0_f64, 0);
+    let mut at_rest = 0;
     loop {
         let front = m.plant.control.start_position + m.state()[DISTANCE];
         if front + 2.0 * V * 1e-3 >= first {
@@ -1273,6 +1274,16 @@ fn a_semi_active_car_before_the_bump_stays_at_rest_and_carries_its_costate() {
             "moved at t = {}: {x:?}",
             m.time
         );
+        assert!(m.plant.costate.is_none(), "carried at rest, t = {}", m.time);
+        at_rest += 1;
+    }
+    assert!(at_rest > 50, "{at_rest}");
+    let (before, mut window_steps) = (m.exact_steps(), 0);
+    let (mut worst, mut peak, mut carried) = (0.0_f64, 0.0_f64, 0);
+    // Up to the end of the window steps: the costate carried, then no longer needed.
+    while (carried == 0 || m.plant.costate.is_some()) && window_steps < 2000 {
+        m.do_step(1e-3).unwrap();
+        window_steps += 1;
         let Some(c) = m.plant.costate else { continue };
         let (controller, ends) = (
             m.plant.controller.as_ref().unwrap(),
@@ -1285,16 +1296,14 @@ fn a_semi_active_car_before_the_bump_stays_at_rest_and_carries_its_costate() {
             worst = worst.max((u[i] + ends_u[i] - expected[i]).abs());
             peak = peak.max(expected[i].abs());
         }
-        at_rest += 1;
+        carried += 1;
     }
-    eprintln!("semi-active at rest for {at_rest} window steps: costate {worst:e} N of {peak:e} N");
-    assert!(at_rest > 50, "{at_rest}");
+    eprintln!(
+        "semi-active at rest for {at_rest} steps; costate carried over {carried} window steps: \
+         {worst:e} N of {peak:e} N"
+    );
+    assert!(carried > 100, "{carried}");
     assert!(worst < 1e-9 * peak, "{worst:e} {peak:e}");
-    let (before, mut window_steps) = (m.exact_steps(), 0);
-    while m.plant.costate.is_some() || window_steps == 0 {
-        m.do_step(1e-3).unwrap();
-        window_steps += 1;
-    }
     let exact = m.exact_steps() - before;
     eprintln!("semi-active over the bump: {exact} of {window_steps} window steps exact");
     assert!(2 * exact > window_steps as u64, "{exact} of {window_steps}");

@@ -51,6 +51,18 @@ impl Plant {
         span: Span,
         carried: Option<Costate>,
     ) -> Option<[f64; N_STATES]> {
+        if self.semi_active_at_rest(x, span) {
+            // v = 0 at both corners: the semi-active damper exerts no force whatever the
+            // preview demands (damper::semi_active), so on a level stretch without pitch
+            // moment the car stays exactly at rest, as RK4 would keep it. g moves nothing
+            // meanwhile and is not carried: the first step that moves builds it where it
+            // starts (one `costate_at`), where carrying it would propagate it across every
+            // window breakpoint of every resting step (6,000 instructions a step on the bump).
+            let mut next = *x;
+            next[DISTANCE] = x[DISTANCE] + span.speed * span.h;
+            self.costate = None;
+            return Some(next);
+        }
         let ends = self.ensure_costate_ends(span.speed)?;
         let front = self.control.start_position + x[DISTANCE];
         let g0 = if !self.window_holds_breakpoint(front, &ends) {
@@ -61,20 +73,6 @@ impl Plant {
                 _ => ends.costate_at(self.controller.as_ref()?, &self.road, front),
             }
         };
-        if self.semi_active_at_rest(x, span) {
-            // v = 0 at both corners: the semi-active damper exerts no force whatever the
-            // preview demands (damper::semi_active), so on a level stretch without pitch
-            // moment the car stays exactly at rest, as RK4 would keep it; only g moves on.
-            let g = self.costate_through(x[DISTANCE], span.h, span.speed, g0, &ends, 0)?;
-            let mut next = *x;
-            next[DISTANCE] = x[DISTANCE] + span.speed * span.h;
-            self.costate = Some(Costate {
-                front: self.control.start_position + next[DISTANCE],
-                speed: span.speed,
-                g,
-            });
-            return Some(next);
-        }
         if let Some((next, g)) = self.preview_span(x, span, g0, &ends, 0) {
             self.costate = Some(Costate {
                 front: self.control.start_position + next[DISTANCE],
