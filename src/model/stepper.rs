@@ -223,6 +223,7 @@ fn combine_base<const R: usize>(
 /// twice: the two paths agree to the last bit or two, far below the model's accuracy.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
+#[inline]
 fn combine_fma<const R: usize, const C: usize, const L: usize>(
     columns: &[[f64; L]; AUGMENTED],
     z: &[f64; AUGMENTED],
