@@ -167,6 +167,51 @@ fn combine_into<const R: usize, const C: usize>(
 ) {
     acc[..R].copy_from_slice(&combine::<R, C, TAYLOR_ALL>(g, term, fma));
 }
+/// [`combine_into`] of the first `R` generator rows (the costate's among them) on a term whose
+/// inputs are 0 (a series' third term on): their columns are skipped, and the car's and Wk's
+/// columns sum into the rows before the costate's only (the costate reads nothing else: its
+/// rows are 0 there). The same sums in the same order as `combine_into::<R, AUGMENTED>`, less
+/// products that are 0: 24 column updates of 6 vectors where there were 32 of 8.
+#[inline(always)]
+fn combine_costate_into<const R: usize>(
+    g: &Generator,
+    term: &[f64; AUGMENTED],
+    fma: bool,
+    acc: &mut [f64; TAYLOR_ALL],
+) {
+    const { assert!(R <= TAYLOR_ALL) };
+    #[cfg(target_arch = "x86_64")]
+    if fma && R > TAYLOR_COSTATE {
+        // SAFETY: `fma` is true only where the running CPU reported AVX2 and FMA.
+        unsafe { combine_costate_fma::<R>(g, term, acc) };
+        return;
+    }
+    combine_into::<R, AUGMENTED>(g, term, fma, acc);
+}
+
+/// [`combine_costate_into`] with AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn combine_costate_fma<const R: usize>(
+    g: &Generator,
+    term: &[f64; AUGMENTED],
+    acc: &mut [f64; TAYLOR_ALL],
+) {
+    let mut sum = [0.0; R];
+    for (column, &zj) in g[..ROAD_HEIGHT].iter().zip(term) {
+        for (a, &cj) in sum[..TAYLOR_COSTATE.min(R)].iter_mut().zip(column) {
+            *a = cj.mul_add(zj, *a);
+        }
+    }
+    for (column, &zj) in g[COSTATE..].iter().zip(&term[COSTATE..]) {
+        for (a, &cj) in sum.iter_mut().zip(column) {
+            *a = cj.mul_add(zj, *a);
+        }
+    }
+    acc[..R].copy_from_slice(&sum);
+}
+
 /// Most terms of a Taylor propagation; a piece whose series has not converged by then goes
 /// to RK4.
 const TAYLOR_TERMS: usize = 40;
@@ -1428,6 +1473,8 @@ impl ExactStepper {
                 combine_into::<TAYLOR_ALL, C>(g, &term, self.fma, &mut acc);
             } else if n >= 2 && C == BASE {
                 combine_into::<R, ROAD_HEIGHT>(g, &term, self.fma, &mut acc);
+            } else if n >= 2 && R > TAYLOR_COSTATE {
+                combine_costate_into::<R>(g, &term, self.fma, &mut acc);
             } else {
                 combine_into::<R, C>(g, &term, self.fma, &mut acc);
             }

@@ -624,3 +624,34 @@ fn a_corner_off_a_saturated_demand_steps_exactly() {
     // The reference also stops its substeps at the saturation's kinks.
     assert_within_switching_rk4(&exact, &fine, &peak);
 }
+
+#[test]
+fn the_costate_terms_combine_to_the_bits_of_the_whole_product() {
+    // combine_costate_into skips the inputs' columns (0 from a series' third term on) and the
+    // costate's rows of the car's and Wk's columns (0 in every generator): on a generator and
+    // a term of that shape it must give combine_into's sums to the last bit, with AVX2 and
+    // FMA where the CPU has them and without.
+    let mut g: Generator = [[0.0; TAYLOR_ALL]; AUGMENTED];
+    for (j, column) in g.iter_mut().enumerate() {
+        for (i, x) in column.iter_mut().enumerate() {
+            let costate_row = (TAYLOR_COSTATE..TAYLOR_INPUTS).contains(&i);
+            if !(costate_row && j < COSTATE) {
+                *x = ((i * 37 + j * 11) % 23) as f64 / 7.0 - 1.5 + 1e-3 * j as f64;
+            }
+        }
+    }
+    let mut term = [0.0; AUGMENTED];
+    for (j, t) in term.iter_mut().enumerate() {
+        if !(ROAD_HEIGHT..BASE).contains(&j) {
+            *t = (j as f64 * 0.37).sin() * 10f64.powi(j as i32 % 5 - 2);
+        }
+    }
+    for fma in [false, has_fma()] {
+        let (mut whole, mut skipped) = ([0.0; TAYLOR_ALL], [0.0; TAYLOR_ALL]);
+        combine_into::<TAYLOR_ROWS, AUGMENTED>(&g, &term, fma, &mut whole);
+        combine_costate_into::<TAYLOR_ROWS>(&g, &term, fma, &mut skipped);
+        for (a, b) in whole.iter().zip(&skipped) {
+            assert_eq!(a.to_bits(), b.to_bits(), "fma {fma}: {a:e} vs {b:e}");
+        }
+    }
+}

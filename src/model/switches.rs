@@ -118,7 +118,8 @@ pub(super) fn fill_series(
         match (n, carried) {
             (0, true) => combine_into::<TAYLOR_ALL, AUGMENTED>(g, term, fma, &mut acc),
             (0, false) => combine_into::<TAYLOR_ALL, BASE>(g, term, fma, &mut acc),
-            (_, true) => combine_into::<TAYLOR_ROWS, AUGMENTED>(g, term, fma, &mut acc),
+            (1, true) => combine_into::<TAYLOR_ROWS, AUGMENTED>(g, term, fma, &mut acc),
+            (_, true) => combine_costate_into::<TAYLOR_ROWS>(g, term, fma, &mut acc),
             (1, false) if inputs => combine_into::<TAYLOR_PLAIN, BASE>(g, term, fma, &mut acc),
             _ => combine_into::<TAYLOR_PLAIN, ROAD_HEIGHT>(g, term, fma, &mut acc),
         }
