@@ -666,13 +666,15 @@ fn generator(
 /// With `bending`, also their second derivatives c·F²·e^{Fτ_i} = Σ c·F^n·τ_i^{n−2}/(n−2)!
 /// from the same products (without `bending` they are not computed: left as `c`). Given
 /// `f_t` = Fᵀ and `c_t` = cᵀ, both handed to `emit` transposed (row r of the rows is column
-/// r), by reference: returned, the 7 points' 11 kB would be copied whole.
+/// r), by reference: returned, the 7 points' 11 kB would be copied whole. `product` is
+/// Fᵀ·term ([`generator_product`] for the generator's own structure).
 #[inline(always)]
 fn rows_at<const R: usize, const N: usize, const P: usize>(
     f_t: &SMatrix<f64, N, N>,
     c_t: &SMatrix<f64, N, R>,
     taus: &[f64; P],
     bending: bool,
+    product: impl Fn(&SMatrix<f64, N, N>, &SMatrix<f64, N, R>) -> SMatrix<f64, N, R>,
     emit: impl FnOnce(&[SMatrix<f64, N, R>; P], &[SMatrix<f64, N, R>; P]),
 ) {
     let longest = taus.iter().fold(0.0, |m: f64, t| m.max(*t));
@@ -698,7 +700,7 @@ fn rows_at<const R: usize, const N: usize, const P: usize>(
     };
     for n in 1..60 {
         // Transposed, the rows are columns: Fᵀ·termᵀ runs down columns of N (see `dense`).
-        term = super::dense::mul(f_t, &term);
+        term = product(f_t, &term);
         let scale = longest / n as f64;
         let mut going = false;
         for (t, l) in term.as_mut_slice().iter_mut().zip(largest.as_mut_slice()) {
@@ -734,6 +736,95 @@ fn rows_at<const R: usize, const N: usize, const P: usize>(
         }
     }
     emit(&sums, &second);
+}
+
+/// Fᵀ·`term` for the transposed generator `f_t` of [`generator`] on its first N states (BASE
+/// or AUGMENTED), as [`super::dense::mul`] sums it (each column of the result over the rows
+/// of F in order, skipping a zero entry of `term`), less products with its structural zeros:
+/// of the inputs' rows of F only the road heights' and the pitch moment's have an entry, a 1
+/// moving their rates' state, and the costate's rows read the costate alone. The skipped
+/// products are 0, so the sums are the same to the last bit: 16 full columns of Fᵀ instead
+/// of N, a third to a half of the work of the rows' series.
+fn generator_product<const N: usize, const R: usize>(
+    f_t: &SMatrix<f64, N, N>,
+    term: &SMatrix<f64, N, R>,
+) -> SMatrix<f64, N, R> {
+    debug_assert!(
+        (ROAD_HEIGHT..N).all(|k| (0..N).all(|i| {
+            let unit = matches!(
+                (k, i),
+                (ROAD_HEIGHT, ROAD_RATE) | (17, 19) | (MOMENT, MOMENT_RATE)
+            );
+            let free = k >= COSTATE && i >= COSTATE;
+            f_t[(i, k)]
+                == if unit {
+                    1.0
+                } else {
+                    f_t[(i, k)] * f64::from(u8::from(free))
+                }
+        })),
+        "a generator of another shape"
+    );
+    #[cfg(target_arch = "x86_64")]
+    if super::dense::has_fma() {
+        // SAFETY: the running CPU reported AVX2 and FMA.
+        return unsafe { generator_product_fma(f_t, term) };
+    }
+    generator_product_with::<false, N, R>(f_t, term)
+}
+
+/// [`generator_product`] compiled for AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn generator_product_fma<const N: usize, const R: usize>(
+    f_t: &SMatrix<f64, N, N>,
+    term: &SMatrix<f64, N, R>,
+) -> SMatrix<f64, N, R> {
+    generator_product_with::<true, N, R>(f_t, term)
+}
+
+/// The body of [`generator_product`] (fused multiply-adds with `FMA`, as `dense::mul`).
+#[inline(always)]
+fn generator_product_with<const FMA: bool, const N: usize, const R: usize>(
+    f_t: &SMatrix<f64, N, N>,
+    term: &SMatrix<f64, N, R>,
+) -> SMatrix<f64, N, R> {
+    let add = |sum: &mut [f64], column: &[f64], x: f64| {
+        for (s, &c) in sum.iter_mut().zip(column) {
+            *s = if FMA { c.mul_add(x, *s) } else { *s + c * x };
+        }
+    };
+    let columns = f_t.as_slice();
+    let mut out = SMatrix::<f64, N, R>::zeros();
+    for (t, o) in term
+        .as_slice()
+        .chunks_exact(N)
+        .zip(out.as_mut_slice().chunks_exact_mut(N))
+    {
+        let mut sum = [0.0; N];
+        for (column, &x) in columns.chunks_exact(N).zip(t).take(ROAD_HEIGHT) {
+            if x != 0.0 {
+                add(&mut sum, column, x);
+            }
+        }
+        // 1·x, once rounded either way.
+        for (k, i) in [
+            (ROAD_HEIGHT, ROAD_RATE),
+            (ROAD_HEIGHT + 1, ROAD_RATE + 1),
+            (MOMENT, MOMENT_RATE),
+        ] {
+            if t[k] != 0.0 {
+                sum[i] += t[k];
+            }
+        }
+        for (column, &x) in columns.chunks_exact(N).zip(t).skip(COSTATE) {
+            if x != 0.0 {
+                add(&mut sum[COSTATE..], &column[COSTATE..], x);
+            }
+        }
+        o.copy_from_slice(&sum);
+    }
+    out
 }
 
 /// Writes the rows at the 5 Gauss nodes and the end (`values[1..]`, transposed: z̈, a_w, the
@@ -1085,22 +1176,34 @@ impl Discretisation {
             LinearLaw::Passive => {
                 let head = rows.fixed_view::<BASE, 4>(0, 0).into_owned();
                 let f_head = f_t.fixed_view::<BASE, BASE>(0, 0).into_owned();
-                rows_at(&f_head, &head, &taus, false, |values, _| {
-                    set_node_rows(fused, values)
-                });
+                rows_at(
+                    &f_head,
+                    &head,
+                    &taus,
+                    false,
+                    generator_product,
+                    |values, _| set_node_rows(fused, values),
+                );
             }
             LinearLaw::Feedback(_) => {
                 let head = rows.fixed_columns::<4>(0).into_owned();
-                rows_at(&f_t, &head, &taus, false, |values, _| {
+                rows_at(&f_t, &head, &taus, false, generator_product, |values, _| {
                     set_node_rows(fused, values)
                 });
             }
             LinearLaw::SemiActive(_, c, _) => {
                 let bend = &mut d.bend;
-                rows_at(&f_t, &rows, &taus, true, |values, second| {
-                    set_node_rows(fused, values);
-                    *bend = switching_margins(second, c, sub);
-                });
+                rows_at(
+                    &f_t,
+                    &rows,
+                    &taus,
+                    true,
+                    generator_product,
+                    |values, second| {
+                        set_node_rows(fused, values);
+                        *bend = switching_margins(second, c, sub);
+                    },
+                );
             }
         }
         for (w, g) in d.weights.iter_mut().zip(GAUSS_WEIGHTS) {

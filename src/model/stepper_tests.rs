@@ -584,27 +584,34 @@ fn the_rows_series_bends_as_its_closed_form_and_not_at_all_without_a_generator()
     }
     for lambda in [0.0, -50.0, 120.0] {
         let f_t = SMatrix::<f64, 4, 4>::identity() * lambda;
-        rows_at(&f_t, &c_t, &taus, true, |values, second| {
-            for (k, &tau) in taus.iter().enumerate() {
-                let growth = (lambda * tau).exp();
-                for (i, &c) in c_t.iter().enumerate() {
-                    let (value, bend) = (values[k].as_slice()[i], second[k].as_slice()[i]);
-                    let (want, want_bend) = (c * growth, lambda * lambda * growth * c);
-                    assert!(
-                        (value - want).abs() <= 1e-13 * want.abs(),
-                        "{value} vs {want}"
-                    );
-                    if lambda == 0.0 {
-                        assert_eq!(bend, 0.0, "τ = {tau}: a constant row does not bend");
-                    } else {
+        rows_at(
+            &f_t,
+            &c_t,
+            &taus,
+            true,
+            super::super::dense::mul,
+            |values, second| {
+                for (k, &tau) in taus.iter().enumerate() {
+                    let growth = (lambda * tau).exp();
+                    for (i, &c) in c_t.iter().enumerate() {
+                        let (value, bend) = (values[k].as_slice()[i], second[k].as_slice()[i]);
+                        let (want, want_bend) = (c * growth, lambda * lambda * growth * c);
                         assert!(
-                            (bend - want_bend).abs() <= 1e-13 * want_bend.abs(),
-                            "λ = {lambda}, τ = {tau}: {bend} vs {want_bend}"
+                            (value - want).abs() <= 1e-13 * want.abs(),
+                            "{value} vs {want}"
                         );
+                        if lambda == 0.0 {
+                            assert_eq!(bend, 0.0, "τ = {tau}: a constant row does not bend");
+                        } else {
+                            assert!(
+                                (bend - want_bend).abs() <= 1e-13 * want_bend.abs(),
+                                "λ = {lambda}, τ = {tau}: {bend} vs {want_bend}"
+                            );
+                        }
                     }
                 }
-            }
-        });
+            },
+        );
     }
 }
 
@@ -654,4 +661,43 @@ fn the_costate_terms_combine_to_the_bits_of_the_whole_product() {
             assert_eq!(a.to_bits(), b.to_bits(), "fma {fma}: {a:e} vs {b:e}");
         }
     }
+}
+
+#[test]
+fn the_generator_product_is_the_whole_product_to_the_last_bit() {
+    // generator_product skips the structural zeros of a generator's transpose (the inputs'
+    // rows of F but their unit entries, the costate's rows outside the costate): on a matrix
+    // of that shape and terms with zero and non-zero entries it must give dense::mul's
+    // columns bit for bit, on the passive head (24 states) and on the whole (32).
+    fn check<const N: usize>() {
+        let f_t = SMatrix::<f64, N, N>::from_fn(|i, k| {
+            let unit = matches!(
+                (k, i),
+                (ROAD_HEIGHT, ROAD_RATE) | (17, 19) | (MOMENT, MOMENT_RATE)
+            );
+            if unit {
+                1.0
+            } else if k < ROAD_HEIGHT || (k >= COSTATE && i >= COSTATE) {
+                ((i * 29 + k * 13) % 17) as f64 / 3.0 - 2.5 + 1e-3 * i as f64
+            } else {
+                0.0
+            }
+        });
+        let term = SMatrix::<f64, N, 6>::from_fn(|k, r| {
+            if (k + r) % 7 == 3 {
+                0.0
+            } else {
+                ((k as f64 + 0.3) * (r as f64 + 1.7)).sin() * 10f64.powi((k % 5) as i32 - 2)
+            }
+        });
+        let (whole, skipped) = (
+            super::super::dense::mul(&f_t, &term),
+            generator_product(&f_t, &term),
+        );
+        for (a, b) in whole.iter().zip(skipped.iter()) {
+            assert_eq!(a.to_bits(), b.to_bits(), "N = {N}: {a:e} vs {b:e}");
+        }
+    }
+    check::<BASE>();
+    check::<AUGMENTED>();
 }
