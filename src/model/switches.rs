@@ -607,9 +607,39 @@ fn leaving_zero(series: &Series, switching: &mut Switching, fresh: &mut [bool; 6
 
 /// The margins `bend`·|z| (see [`switching_margins`]), the bound's columns read in place, over
 /// the first `columns` entries of z (the rest 0: the inputs on a level road, the costate with
-/// nothing in the preview).
+/// nothing in the preview); with AVX2 where the CPU has it (`fma`): the same multiplies and
+/// adds, 4 rows at a time (a sixth of the plain step's instructions went to this loop).
 #[inline(always)]
 pub(super) fn bending_margin(
+    bend: &SMatrix<f64, 6, AUGMENTED>,
+    z: &[f64; AUGMENTED],
+    columns: usize,
+    fma: bool,
+) -> [f64; 6] {
+    #[cfg(target_arch = "x86_64")]
+    if fma {
+        // SAFETY: `fma` is true only where the running CPU reported AVX2 and FMA.
+        return unsafe { bending_margin_avx(bend, z, columns) };
+    }
+    let _ = fma;
+    bending_margin_with(bend, z, columns)
+}
+
+/// [`bending_margin`] compiled for AVX2 (no fused multiply-adds: the same roundings).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn bending_margin_avx(
+    bend: &SMatrix<f64, 6, AUGMENTED>,
+    z: &[f64; AUGMENTED],
+    columns: usize,
+) -> [f64; 6] {
+    bending_margin_with(bend, z, columns)
+}
+
+/// The body of [`bending_margin`].
+#[inline(always)]
+fn bending_margin_with(
     bend: &SMatrix<f64, 6, AUGMENTED>,
     z: &[f64; AUGMENTED],
     columns: usize,
@@ -717,7 +747,7 @@ impl Discretisation {
             (false, false) => ROAD_HEIGHT,
         };
         for _ in 0..parts {
-            let margin = bending_margin(&self.bend, z, columns);
+            let margin = bending_margin(&self.bend, z, columns, fma);
             let start_clear = switching.clear(&demand, &velocity, &margin);
             let (full, base);
             let mut acc: &[f64] = if carried {
