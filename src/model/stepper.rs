@@ -915,14 +915,39 @@ fn add_comfort(sums: &mut [f64; 3], heave: &[f64], weighted: &[f64], theta: f64,
     }
 }
 
-/// `rows`·`z`, the rows borrowed (a product with a cached slot's field by value moves its
-/// kilobytes into the product first).
+/// The demands (N) and relative velocities (m/s) at `z` from the check rows `check`: the
+/// columns summed in order, with AVX2 where the CPU has it (`fma`; the same multiplies and
+/// adds, no fused ones, so the same bits). Borrowed: a product with a cached slot's field by
+/// value moves its kilobyte into the product first.
 #[inline(always)]
-fn rows_times<const R: usize>(
-    rows: &SMatrix<f64, R, AUGMENTED>,
-    z: &[f64; AUGMENTED],
-) -> SVector<f64, R> {
-    rows * Augmented::from(*z)
+fn signals_at(check: &Checks, z: &[f64; AUGMENTED], fma: bool) -> ([f64; 2], [f64; 2]) {
+    #[cfg(target_arch = "x86_64")]
+    if fma {
+        // SAFETY: `fma` is true only where the running CPU reported AVX2 and FMA.
+        return unsafe { signals_avx(check, z) };
+    }
+    let _ = fma;
+    signals_with(check, z)
+}
+
+/// [`signals_at`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn signals_avx(check: &Checks, z: &[f64; AUGMENTED]) -> ([f64; 2], [f64; 2]) {
+    signals_with(check, z)
+}
+
+/// The body of [`signals_at`].
+#[inline(always)]
+fn signals_with(check: &Checks, z: &[f64; AUGMENTED]) -> ([f64; 2], [f64; 2]) {
+    let mut s = [0.0; 4];
+    for (column, zj) in check.as_slice().chunks_exact(4).zip(z) {
+        for (si, cj) in s.iter_mut().zip(column) {
+            *si += cj * zj;
+        }
+    }
+    ([s[0], s[1]], [s[2], s[3]])
 }
 
 /// Whether every force in `u` (N) is within `bound` (N) in magnitude.
@@ -1320,8 +1345,7 @@ impl ExactStepper {
                 for part in 0..parts {
                     let d = &self.slots[slot];
                     if part > 0 {
-                        let s = rows_times(&d.check, &z);
-                        start = ([s[0], s[1]], [s[2], s[3]]);
+                        start = signals_at(&d.check, &z, self.fma);
                     }
                     // One sub-interval: a failed check leaves z and sums as they were.
                     let exact = d.propagate_switching(
@@ -1446,8 +1470,7 @@ impl ExactStepper {
                     let (z0, sums0) = (z, sums);
                     let cached = slot.and_then(|slot| {
                         let d = &self.slots[slot];
-                        let s = rows_times(&d.check, &z);
-                        let start = ([s[0], s[1]], [s[2], s[3]]);
+                        let start = signals_at(&d.check, &z, self.fma);
                         let inputs = !all_zero(&z[ROAD_HEIGHT..BASE]);
                         d.propagate_switching(
                             key.2, &mut z, &mut sums, start, &checks, inputs, self.fma,
