@@ -165,7 +165,32 @@ fn combine_into<const R: usize, const C: usize>(
     fma: bool,
     acc: &mut [f64; TAYLOR_ALL],
 ) {
+    #[cfg(target_arch = "x86_64")]
+    if fma {
+        // SAFETY: `fma` is true only where the running CPU reported AVX2 and FMA.
+        unsafe { combine_fma_into::<R, C>(g, term, acc) };
+        return;
+    }
     acc[..R].copy_from_slice(&combine::<R, C, TAYLOR_ALL>(g, term, fma));
+}
+
+/// [`combine_into`] with AVX2 and FMA, [`combine_fma`]'s sums written into `acc` where they
+/// are made (returned, the array was copied into it by a library call at every term).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn combine_fma_into<const R: usize, const C: usize>(
+    g: &Generator,
+    term: &[f64; AUGMENTED],
+    acc: &mut [f64; TAYLOR_ALL],
+) {
+    let mut sum = [0.0; R];
+    for (column, &zj) in g[..C].iter().zip(term) {
+        for (a, &cj) in sum.iter_mut().zip(column) {
+            *a = cj.mul_add(zj, *a);
+        }
+    }
+    acc[..R].copy_from_slice(&sum);
 }
 /// [`combine_into`] of the first `R` generator rows (the costate's among them) on a term whose
 /// inputs are 0 (a series' third term on): their columns are skipped, and the car's and Wk's
