@@ -547,6 +547,19 @@ pub struct ExactStepper {
     series: Option<Box<Series>>,
 }
 
+/// What [`ExactStepper::step`] steps: its length (s) and speed (m/s), the mechanical and Wk
+/// states, the road under the wheels, the pitch moment and its rate, and the feed-forward's
+/// window-end forces.
+type StepInputs<'a> = (
+    f64,
+    f64,
+    &'a [f64; 8],
+    &'a [f64; WK_STATES],
+    &'a RoadInput,
+    [f64; 2],
+    [f64; 2],
+);
+
 /// One piece of an exact step between road breakpoints: where it starts (s after the step's
 /// start), the road under the wheels from there (heights and rates, constant rates until the
 /// next piece) and the preview's inputs.
@@ -1292,6 +1305,45 @@ impl ExactStepper {
         road: &RoadInput,
         moment: [f64; 2],
         feedforward: [f64; 2],
+        costate: &mut [f64; 8],
+        force_limit: f64,
+    ) -> Option<ExactStep> {
+        let inputs = (h, speed, mech, wk_state, road, moment, feedforward);
+        #[cfg(target_arch = "x86_64")]
+        if self.fma && matches!(law, LinearLaw::SemiActive(..)) {
+            // SAFETY: `fma` is true only where the running CPU reported AVX2 and FMA.
+            return unsafe { self.step_avx(car, wk, law, inputs, costate, force_limit) };
+        }
+        self.step_body(car, wk, law, inputs, costate, force_limit)
+    }
+
+    /// [`ExactStepper::step`] compiled for AVX2 and FMA: its kernels inline into it (a
+    /// function of those features cannot inline into one without them, and each returned
+    /// array was copied out), and its copies and tests of the augmented state run 4 wide.
+    /// No multiply and add is fused that [`ExactStepper::step_body`] does not fuse: the same
+    /// bits. Taken by the semi-active law only (the others' steps measured slower so).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn step_avx(
+        &mut self,
+        car: &HalfCar,
+        wk: &WeightingFilter,
+        law: LinearLaw,
+        inputs: StepInputs,
+        costate: &mut [f64; 8],
+        force_limit: f64,
+    ) -> Option<ExactStep> {
+        self.step_body(car, wk, law, inputs, costate, force_limit)
+    }
+
+    /// The body of [`ExactStepper::step`].
+    #[inline(always)]
+    fn step_body(
+        &mut self,
+        car: &HalfCar,
+        wk: &WeightingFilter,
+        law: LinearLaw,
+        (h, speed, mech, wk_state, road, moment, feedforward): StepInputs,
         costate: &mut [f64; 8],
         force_limit: f64,
     ) -> Option<ExactStep> {
