@@ -106,6 +106,34 @@ pub(super) fn fill_series(
     damping: [f64; 2],
     out: &mut Series,
 ) -> Option<()> {
+    #[cfg(target_arch = "x86_64")]
+    if fma {
+        // SAFETY: `fma` is true only where the running CPU reported AVX2 and FMA.
+        return unsafe { fill_series_avx(g, (length, z, damping), out) };
+    }
+    fill_series_body(g, fma, (length, z, damping), out)
+}
+
+/// [`fill_series`] compiled for AVX2 and FMA: the terms' kernel inlines into it and its
+/// per-state loops run 4 wide (nothing fused that the portable body does not fuse).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn fill_series_avx(g: &Generator, stretch: Stretch, out: &mut Series) -> Option<()> {
+    fill_series_body(g, true, stretch, out)
+}
+
+/// A stretch a series is summed for: its length (s), the state at its start and the dampings
+/// [c_min, c_max] (N·s/m) its switching functions are formed with.
+type Stretch<'a> = (f64, &'a [f64; AUGMENTED], [f64; 2]);
+
+/// The body of [`fill_series`].
+#[inline(always)]
+fn fill_series_body(
+    g: &Generator,
+    fma: bool,
+    (length, z, damping): Stretch,
+    out: &mut Series,
+) -> Option<()> {
     let carried = !all_zero(&z[COSTATE..]);
     let inputs = !all_zero(&z[ROAD_HEIGHT..BASE]);
     out.terms[0] = *z;
@@ -352,6 +380,35 @@ pub(super) fn add_sums(sums: &mut [f64; 3], more: [f64; 3]) {
 /// keeps it between them). The function `fresh` has just changed sign at θ = 0: it is held to
 /// leave 0 with its new sign at a rate its bending cannot undo before the first sample.
 pub(super) fn first_crossing(
+    series: &Series,
+    switching: &Switching,
+    fresh: [bool; 6],
+    samples: usize,
+) -> Option<Crossing> {
+    #[cfg(target_arch = "x86_64")]
+    if super::super::dense::has_fma() {
+        // SAFETY: the running CPU reported AVX2 and FMA.
+        return unsafe { first_crossing_avx(series, switching, fresh, samples) };
+    }
+    first_crossing_body(series, switching, fresh, samples)
+}
+
+/// [`first_crossing`] compiled for AVX2: its eight lanes of Horner's rule run as two 4-wide
+/// vectors (the same multiplies and adds, so the same bits).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn first_crossing_avx(
+    series: &Series,
+    switching: &Switching,
+    fresh: [bool; 6],
+    samples: usize,
+) -> Option<Crossing> {
+    first_crossing_body(series, switching, fresh, samples)
+}
+
+/// The body of [`first_crossing`].
+#[inline(always)]
+fn first_crossing_body(
     series: &Series,
     switching: &Switching,
     fresh: [bool; 6],
