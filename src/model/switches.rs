@@ -34,6 +34,7 @@ pub(super) struct Series {
 impl Series {
     /// The state at the stretch's end, θ = 1: the terms summed as [`Series::state_at`] sums
     /// them, without its multiplications by 1 (exact), so to the same bits.
+    #[inline]
     pub(super) fn end_state(&self) -> [f64; AUGMENTED] {
         let mut z = self.terms[self.states - 1];
         for term in self.terms[..self.states - 1].iter().rev() {
@@ -45,6 +46,7 @@ impl Series {
     }
 
     /// The state at θ.
+    #[inline]
     pub(super) fn state_at(&self, theta: f64) -> [f64; AUGMENTED] {
         let mut z = self.terms[self.states - 1];
         for term in self.terms[..self.states - 1].iter().rev() {
@@ -56,6 +58,7 @@ impl Series {
     }
 
     /// Adds the comfort integrals over [0, θ·length] to `sums` ([`add_comfort`]).
+    #[inline]
     pub(super) fn add_comfort(&self, sums: &mut [f64; 3], theta: f64, length: f64) {
         let used = self.used;
         add_comfort(
@@ -735,6 +738,41 @@ impl ExactStepper {
         length: f64,
         speed: f64,
         z: &[f64; AUGMENTED],
+    ) -> Option<([f64; AUGMENTED], [f64; 3], Switching)> {
+        let stretch = (h, length, speed, z);
+        #[cfg(target_arch = "x86_64")]
+        if self.fma {
+            // SAFETY: `fma` is true only where the running CPU reported AVX2 and FMA.
+            return unsafe { self.across_switches_avx(car, wk, k, switching, stretch) };
+        }
+        self.across_switches_body(car, wk, k, switching, stretch)
+    }
+
+    /// [`ExactStepper::across_switches`] compiled for AVX2 and FMA: the series' own steps
+    /// (its state at a point, its comfort integrals) inline into it 4 wide, nothing fused
+    /// that the portable body does not fuse.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn across_switches_avx(
+        &mut self,
+        car: &HalfCar,
+        wk: &WeightingFilter,
+        k: Controller,
+        switching: Switching,
+        stretch: (f64, f64, f64, &[f64; AUGMENTED]),
+    ) -> Option<([f64; AUGMENTED], [f64; 3], Switching)> {
+        self.across_switches_body(car, wk, k, switching, stretch)
+    }
+
+    /// The body of [`ExactStepper::across_switches`]: `(h, length, speed, z)` as there.
+    #[inline(always)]
+    fn across_switches_body(
+        &mut self,
+        car: &HalfCar,
+        wk: &WeightingFilter,
+        k: Controller,
+        switching: Switching,
+        (h, length, speed, z): (f64, f64, f64, &[f64; AUGMENTED]),
     ) -> Option<([f64; AUGMENTED], [f64; 3], Switching)> {
         let mut switching = switching;
         let (mut z, mut sums, mut done) = (*z, [0.0; 3], 0.0);
