@@ -65,7 +65,7 @@ fn product<const FMA: bool, const R: usize, const K: usize, const C: usize>(
 /// The matrix whose column j is `column(j, column j of b)`, each written once into
 /// uninitialised storage (no zeroed 8 kB output to write over).
 #[inline(always)]
-fn from_columns<const R: usize, const K: usize, const C: usize>(
+pub(super) fn from_columns<const R: usize, const K: usize, const C: usize>(
     b: &SMatrix<f64, K, C>,
     mut column: impl FnMut(usize, &[f64]) -> [f64; R],
 ) -> SMatrix<f64, R, C> {

@@ -833,12 +833,8 @@ fn generator_product_with<const FMA: bool, const N: usize, const R: usize>(
         }
     };
     let columns = f_t.as_slice();
-    let mut out = SMatrix::<f64, N, R>::zeros();
-    for (t, o) in term
-        .as_slice()
-        .chunks_exact(N)
-        .zip(out.as_mut_slice().chunks_exact_mut(N))
-    {
+    // Each column written once into uninitialised storage, as dense::mul writes its own.
+    super::dense::from_columns(term, |_, t| {
         let mut sum = [0.0; N];
         for (column, &x) in columns.chunks_exact(N).zip(t).take(ROAD_HEIGHT) {
             if x != 0.0 {
@@ -860,9 +856,8 @@ fn generator_product_with<const FMA: bool, const N: usize, const R: usize>(
                 add(&mut sum[COSTATE..], &column[COSTATE..], x);
             }
         }
-        o.copy_from_slice(&sum);
-    }
-    out
+        sum
+    })
 }
 
 /// Writes the rows at the 5 Gauss nodes and the end (`values[1..]`, transposed: z̈, a_w, the
