@@ -174,8 +174,9 @@ fn combine_into<const R: usize, const C: usize>(
     acc[..R].copy_from_slice(&combine::<R, C, TAYLOR_ALL>(g, term, fma));
 }
 
-/// [`combine_into`] with AVX2 and FMA, [`combine_fma`]'s sums written into `acc` where they
-/// are made (returned, the array was copied into it by a library call at every term).
+/// [`combine_into`] with AVX2 and FMA: [`combine_fma`] inlined here, so that its sums are
+/// written into `acc` where they are made (returned across the feature boundary, the array
+/// was copied into it by a library call at every term).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[inline]
@@ -184,13 +185,7 @@ fn combine_fma_into<const R: usize, const C: usize>(
     term: &[f64; AUGMENTED],
     acc: &mut [f64; TAYLOR_ALL],
 ) {
-    let mut sum = [0.0; R];
-    for (column, &zj) in g[..C].iter().zip(term) {
-        for (a, &cj) in sum.iter_mut().zip(column) {
-            *a = cj.mul_add(zj, *a);
-        }
-    }
-    acc[..R].copy_from_slice(&sum);
+    acc[..R].copy_from_slice(&combine_fma::<R, C, TAYLOR_ALL>(g, term));
 }
 /// [`combine_into`] of the first `R` generator rows (the costate's among them) on a term whose
 /// inputs are 0 (a series' third term on): their columns are skipped, and the car's and Wk's
@@ -687,9 +682,9 @@ fn generator(
             f[(WK + i, WK + j)] += wk.a()[(i, j)];
         }
     }
-    f[(ROAD_HEIGHT, ROAD_RATE)] = 1.0;
-    f[(ROAD_HEIGHT + 1, ROAD_RATE + 1)] = 1.0;
-    f[(MOMENT, MOMENT_RATE)] = 1.0;
+    for entry in UNIT_ENTRIES {
+        f[entry] = 1.0;
+    }
     let mut weighted = heave * wk.d();
     for j in 0..WK_STATES {
         weighted[WK + j] += wk.c()[j];
@@ -776,6 +771,14 @@ fn rows_at<const R: usize, const N: usize, const P: usize>(
     emit(&sums, &second);
 }
 
+/// The entries (row of F, column) of the inputs' rows of the generator that are not 0: each
+/// road height and the pitch moment move with their rates, by 1.
+const UNIT_ENTRIES: [(usize, usize); 3] = [
+    (ROAD_HEIGHT, ROAD_RATE),
+    (ROAD_HEIGHT + 1, ROAD_RATE + 1),
+    (MOMENT, MOMENT_RATE),
+];
+
 /// Fᵀ·`term` for the transposed generator `f_t` of [`generator`] on its first N states (BASE
 /// or AUGMENTED), as [`super::dense::mul`] sums it (each column of the result over the rows
 /// of F in order, skipping a zero entry of `term`), less products with its structural zeros:
@@ -789,17 +792,13 @@ fn generator_product<const N: usize, const R: usize>(
 ) -> SMatrix<f64, N, R> {
     debug_assert!(
         (ROAD_HEIGHT..N).all(|k| (0..N).all(|i| {
-            let unit = matches!(
-                (k, i),
-                (ROAD_HEIGHT, ROAD_RATE) | (17, 19) | (MOMENT, MOMENT_RATE)
-            );
-            let free = k >= COSTATE && i >= COSTATE;
-            f_t[(i, k)]
-                == if unit {
-                    1.0
-                } else {
-                    f_t[(i, k)] * f64::from(u8::from(free))
-                }
+            let unit = UNIT_ENTRIES.contains(&(k, i));
+            let x = f_t[(i, k)];
+            if unit {
+                x == 1.0
+            } else {
+                (k >= COSTATE && i >= COSTATE) || x == 0.0
+            }
         })),
         "a generator of another shape"
     );
@@ -842,11 +841,7 @@ fn generator_product_with<const FMA: bool, const N: usize, const R: usize>(
             }
         }
         // 1·x, once rounded either way.
-        for (k, i) in [
-            (ROAD_HEIGHT, ROAD_RATE),
-            (ROAD_HEIGHT + 1, ROAD_RATE + 1),
-            (MOMENT, MOMENT_RATE),
-        ] {
+        for (k, i) in UNIT_ENTRIES {
             if t[k] != 0.0 {
                 sum[i] += t[k];
             }

@@ -671,11 +671,7 @@ fn the_generator_product_is_the_whole_product_to_the_last_bit() {
     // columns bit for bit, on the passive head (24 states) and on the whole (32).
     fn check<const N: usize>() {
         let f_t = SMatrix::<f64, N, N>::from_fn(|i, k| {
-            let unit = matches!(
-                (k, i),
-                (ROAD_HEIGHT, ROAD_RATE) | (17, 19) | (MOMENT, MOMENT_RATE)
-            );
-            if unit {
+            if UNIT_ENTRIES.contains(&(k, i)) {
                 1.0
             } else if k < ROAD_HEIGHT || (k >= COSTATE && i >= COSTATE) {
                 ((i * 29 + k * 13) % 17) as f64 / 3.0 - 2.5 + 1e-3 * i as f64

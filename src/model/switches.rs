@@ -387,12 +387,14 @@ pub(super) fn first_crossing(
     switching: &Switching,
     fresh: [bool; 6],
     samples: usize,
+    fma: bool,
 ) -> Option<Crossing> {
     #[cfg(target_arch = "x86_64")]
-    if super::super::dense::has_fma() {
-        // SAFETY: the running CPU reported AVX2 and FMA.
+    if fma {
+        // SAFETY: `fma` is true only where the running CPU reported AVX2 and FMA.
         return unsafe { first_crossing_avx(series, switching, fresh, samples) };
     }
+    let _ = fma;
     first_crossing_body(series, switching, fresh, samples)
 }
 
@@ -465,8 +467,7 @@ fn first_crossing_body(
         if !kept {
             return None;
         }
-        let before_values = before;
-        before = after;
+        let before = std::mem::replace(&mut before, after);
         let mut first: Option<(f64, usize)> = None;
         for k in 0..6 {
             let value = after[k];
@@ -474,7 +475,7 @@ fn first_crossing_body(
                 let c = lanes.function(k, used);
                 let sign = switching.signs[k];
                 let f = |theta: f64| horner(&c[..used], theta) * sign;
-                let hi = sign_change(f, (a, before_values[k] * sign), (b, value * sign));
+                let hi = sign_change(f, (a, before[k] * sign), (b, value * sign));
                 if first.is_none_or(|(t, _)| hi < t) {
                     first = Some((hi, k));
                 }
@@ -794,7 +795,7 @@ impl ExactStepper {
             }
             let series = self.series.as_deref()?;
             let samples = crate::model::solver::substeps(rest, SAMPLE_SPACING);
-            match first_crossing(series, &switching, fresh, samples)? {
+            match first_crossing(series, &switching, fresh, samples, self.fma)? {
                 Crossing::None => {
                     let end = series.end_state();
                     series.add_comfort(&mut sums, 1.0, rest);
@@ -912,7 +913,7 @@ mod tests {
     fn the_first_sign_change_is_located_to_rounding() {
         let s = series([&[100.0], &[100.0], &[0.45, -1.0], &[1.0]], [0.0, 1000.0]);
         let checks = checks(&s, [0.0, 1000.0]);
-        match first_crossing(&s, &checks, [false; 6], 8) {
+        match first_crossing(&s, &checks, [false; 6], 8, has_fma()) {
             Some(Crossing::At { theta, index }) => {
                 assert_eq!(index, 0);
                 assert!((theta - 0.45).abs() <= 4.0 * f64::EPSILON, "{theta}");
@@ -934,11 +935,13 @@ mod tests {
             [0.0, 1000.0],
         );
         assert!(matches!(
-            first_crossing(&dip, &checks(&dip, [0.0, 1000.0]), [false; 6], 8),
+            first_crossing(&dip, &checks(&dip, [0.0, 1000.0]), [false; 6], 8, has_fma()),
             Some(Crossing::None)
         ));
         let low = series([&[100.0], &[100.0], &[5e-10, 1e-12], &[1.0]], [0.0, 1000.0]);
-        assert!(first_crossing(&low, &checks(&low, [0.0, 1000.0]), [false; 6], 8).is_none());
+        assert!(
+            first_crossing(&low, &checks(&low, [0.0, 1000.0]), [false; 6], 8, has_fma()).is_none()
+        );
     }
 
     /// The sign change of polynomials with a simple root, a root of order 3 and one near an
@@ -996,10 +999,25 @@ mod tests {
             [&[100.0], &[100.0], &[0.250001, -1.0, 1.0], &[1.0]],
             [0.0, 1.0],
         );
-        assert!(first_crossing(&touch, &checks(&touch, [0.0, 1.0]), [false; 6], 8).is_none());
+        assert!(
+            first_crossing(
+                &touch,
+                &checks(&touch, [0.0, 1.0]),
+                [false; 6],
+                8,
+                has_fma()
+            )
+            .is_none()
+        );
         let clear = series([&[100.0], &[100.0], &[0.3, -1.0, 1.0], &[1.0]], [0.0, 1.0]);
         assert!(matches!(
-            first_crossing(&clear, &checks(&clear, [0.0, 1.0]), [false; 6], 8),
+            first_crossing(
+                &clear,
+                &checks(&clear, [0.0, 1.0]),
+                [false; 6],
+                8,
+                has_fma()
+            ),
             Some(Crossing::None)
         ));
     }
